@@ -1,0 +1,12 @@
+"""hypergeo: hyperbolic graph layers for PyTorch.
+
+Poincaré-ball operations (:mod:`hypergeo.poincare`), manifold objects
+(:class:`PoincareBall`, :class:`Euclidean`) that every layer takes as ``manifold=``, so that
+"hyperbolic vs Euclidean" is one argument.
+"""
+
+from .manifolds import Euclidean, Manifold, PoincareBall, poincare
+
+__version__ = "0.1.0"
+
+__all__ = ["Euclidean", "Manifold", "PoincareBall", "__version__", "poincare"]

@@ -1,0 +1,170 @@
+"""``PoincareBall``: an ``nn.Module`` that owns a curvature and calls ``hypergeo.poincare``."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from . import poincare as P
+from .base import Manifold
+
+
+def inverse_softplus(c: float) -> float:
+    """``softplus^{-1}(c) = c + log(-expm1(-c))``, exact for small and large ``c``."""
+    return c + math.log(-math.expm1(-c))
+
+
+class PoincareBall(Manifold):
+    r"""The Poincaré ball ``{x : c|x|^2 < 1}`` of curvature ``-c`` (radius ``1/sqrt(c)``).
+
+    Args:
+        c: positive curvature magnitude (the paper's ``c < 0`` is ``-c`` here). Default 1.
+        learnable: make ``c`` a trainable parameter, stored as ``softplus(raw)`` with ``raw``
+            initialised by the inverse softplus, so ``PoincareBall(0.7, learnable=True).c``
+            is 0.7 at start and stays positive under any update.
+
+    All methods are those of :mod:`hypergeo.poincare` without the ``c`` argument; points and
+    tangent vectors are ``(..., D)``. A fixed curvature is kept as a Python float and cast to
+    each input's dtype, so float64 inputs see ``c`` exactly; a learnable one follows the
+    module's dtype and device (``.double()``, ``.to(device)``).
+
+    Example:
+        >>> import torch, hypergeo
+        >>> ball = hypergeo.PoincareBall(c=1.0)
+        >>> x = ball.expmap0(torch.tensor([0.3, 0.4]))
+        >>> round(float(ball.dist(x, torch.zeros(2))), 6)
+        1.0
+    """
+
+    def __init__(self, c: float | Tensor = 1.0, learnable: bool = False) -> None:
+        super().__init__()
+        P.check_curvature(c)
+        value = float(c)
+        self.learnable = bool(learnable)
+        if self.learnable:
+            self.raw_c = nn.Parameter(torch.tensor(inverse_softplus(value)))
+            self._c_value: float | None = None
+        else:
+            self.register_parameter("raw_c", None)
+            self._c_value = value
+
+    @property
+    def c(self) -> Tensor:
+        """The curvature magnitude ``c > 0`` as a tensor (differentiable if learnable)."""
+        if self.raw_c is not None:
+            return F.softplus(self.raw_c)
+        return torch.tensor(self._c_value, dtype=torch.get_default_dtype())
+
+    def _curv(self, like: Tensor) -> Tensor:
+        if self.raw_c is not None:
+            return F.softplus(self.raw_c).to(dtype=like.dtype, device=like.device)
+        return torch.tensor(self._c_value, dtype=like.dtype, device=like.device)
+
+    def extra_repr(self) -> str:
+        value = float(self.c.detach()) if self.learnable else self._c_value
+        return f"c={value:.4g}, learnable={self.learnable}"
+
+    # ---------------------------------------------------------------------------------------
+
+    def mobius_add(self, x: Tensor, y: Tensor) -> Tensor:
+        """``x (+) y``; see :func:`hypergeo.poincare.mobius_add`."""
+        P._check_pair(x, y, "x", "y")
+        return P._mobius_add(x, y, self._curv(x))
+
+    def mobius_scalar_mul(self, r: Tensor | float, x: Tensor) -> Tensor:
+        """``r (x) x``; see :func:`hypergeo.poincare.mobius_scalar_mul`."""
+        P._check_point(x, "x")
+        return P._mobius_scalar_mul(r, x, self._curv(x))
+
+    def mobius_matvec(self, M: Tensor, x: Tensor) -> Tensor:
+        """``M (x) x``; ``M: (out, in)``; see :func:`hypergeo.poincare.mobius_matvec`."""
+        P._check_point(x, "x")
+        return P._mobius_matvec(M, x, self._curv(x))
+
+    def expmap(self, x: Tensor, u: Tensor) -> Tensor:
+        """``exp_x(u)``; see :func:`hypergeo.poincare.expmap`."""
+        P._check_pair(x, u, "x", "u")
+        return P._expmap(x, u, self._curv(x))
+
+    def logmap(self, x: Tensor, y: Tensor) -> Tensor:
+        """``log_x(y)``; see :func:`hypergeo.poincare.logmap`."""
+        P._check_pair(x, y, "x", "y")
+        return P._logmap(x, y, self._curv(x))
+
+    def expmap0(self, u: Tensor) -> Tensor:
+        """``exp_0(u)``; see :func:`hypergeo.poincare.expmap0`."""
+        P._check_point(u, "u")
+        return P._expmap0(u, self._curv(u))
+
+    def logmap0(self, y: Tensor) -> Tensor:
+        """``log_0(y)``; see :func:`hypergeo.poincare.logmap0`."""
+        P._check_point(y, "y")
+        return P._logmap0(y, self._curv(y))
+
+    def dist(self, x: Tensor, y: Tensor, keepdim: bool = False) -> Tensor:
+        """Geodesic distance; see :func:`hypergeo.poincare.dist`."""
+        P._check_pair(x, y, "x", "y")
+        return P._dist(x, y, self._curv(x), keepdim)
+
+    def project(self, x: Tensor) -> Tensor:
+        """Clamp onto the open ball; see :func:`hypergeo.poincare.project`."""
+        P._check_point(x, "x")
+        return P._project(x, self._curv(x))
+
+    def lambda_x(self, x: Tensor, keepdim: bool = False) -> Tensor:
+        """``2 / (1 - c|x|^2)``; see :func:`hypergeo.poincare.lambda_x`."""
+        P._check_point(x, "x")
+        return P._lambda_x(x, self._curv(x), keepdim)
+
+    def inner(self, x: Tensor, u: Tensor, v: Tensor, keepdim: bool = False) -> Tensor:
+        """``lambda_x^2 <u, v>``; see :func:`hypergeo.poincare.inner`."""
+        P._check_pair(x, u, "x", "u")
+        P._check_pair(x, v, "x", "v")
+        return P._inner(x, u, v, self._curv(x), keepdim)
+
+    def norm(self, x: Tensor, u: Tensor, keepdim: bool = False) -> Tensor:
+        """``lambda_x |u|``; see :func:`hypergeo.poincare.norm`."""
+        P._check_pair(x, u, "x", "u")
+        return P._tangent_norm(x, u, self._curv(x), keepdim)
+
+    def gyration(self, u: Tensor, v: Tensor, w: Tensor) -> Tensor:
+        """``gyr[u, v] w``; see :func:`hypergeo.poincare.gyration`."""
+        P._check_pair(u, v, "u", "v")
+        P._check_pair(u, w, "u", "w")
+        return P._gyration(u, v, w, self._curv(u))
+
+    def transp(self, x: Tensor, y: Tensor, v: Tensor) -> Tensor:
+        """Parallel transport ``x -> y``; see :func:`hypergeo.poincare.transp`."""
+        P._check_pair(x, y, "x", "y")
+        P._check_pair(x, v, "x", "v")
+        return P._transp(x, y, v, self._curv(x))
+
+    def transp0(self, y: Tensor, u: Tensor) -> Tensor:
+        """Parallel transport ``0 -> y``; see :func:`hypergeo.poincare.transp0`."""
+        P._check_pair(y, u, "y", "u")
+        return P._transp0(y, u, self._curv(y))
+
+    def egrad2rgrad(self, x: Tensor, g: Tensor) -> Tensor:
+        """``g / lambda_x^2``; see :func:`hypergeo.poincare.egrad2rgrad`."""
+        P._check_pair(x, g, "x", "g")
+        return P._egrad2rgrad(x, g, self._curv(x))
+
+    def einstein_midpoint(
+        self, x: Tensor, weights: Tensor | None = None, *, dim: int = -2, keepdim: bool = False
+    ) -> Tensor:
+        """Weighted Einstein midpoint; see :func:`hypergeo.poincare.einstein_midpoint`."""
+        dim = P._check_midpoint(x, weights, dim)
+        return P._einstein_midpoint(x, weights, self._curv(x), dim, keepdim)
+
+    def poincare_to_klein(self, x: Tensor) -> Tensor:
+        """``2x / (1 + c|x|^2)``; see :func:`hypergeo.poincare.poincare_to_klein`."""
+        P._check_point(x, "x")
+        return P._poincare_to_klein(x, self._curv(x))
+
+    def klein_to_poincare(self, k: Tensor) -> Tensor:
+        """``k / (1 + sqrt(1 - c|k|^2))``; see :func:`hypergeo.poincare.klein_to_poincare`."""
+        P._check_point(k, "k")
+        return P._klein_to_poincare(k, self._curv(k))

@@ -1,0 +1,133 @@
+"""``Euclidean``: flat space under the Poincaré-ball method names."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from . import poincare as P
+from .base import Manifold
+
+
+class Euclidean(Manifold):
+    r"""Flat ``R^D`` with the method names of :class:`~hypergeo.PoincareBall`.
+
+    ``mobius_add = +``, ``mobius_scalar_mul = *``, ``mobius_matvec = M x``,
+    ``expmap_x(u) = x + u``, ``logmap_x(y) = y - x``, ``expmap0 = logmap0 = project =`` the
+    identity, ``dist = |x - y|``, ``lambda_x = 1``, gyrations and transports are identities,
+    and ``einstein_midpoint`` is the weighted mean. It is the ``c -> 0`` limit of the ball up
+    to the factor 2 of the conformal metric, which the flat space does not carry. Passing
+    ``manifold=Euclidean()`` to any layer gives its Euclidean counterpart (the paper's "EU").
+    """
+
+    is_flat = True
+
+    def mobius_add(self, x: Tensor, y: Tensor) -> Tensor:
+        """``x + y``; ``(..., D) -> (..., D)``."""
+        P._check_pair(x, y, "x", "y")
+        return x + y
+
+    def mobius_scalar_mul(self, r: Tensor | float, x: Tensor) -> Tensor:
+        """``r x``; ``r`` broadcastable to ``(..., 1)``."""
+        P._check_point(x, "x")
+        return r * x
+
+    def mobius_matvec(self, M: Tensor, x: Tensor) -> Tensor:
+        """``M x``; ``M: (out, in)``, ``x: (..., in) -> (..., out)``."""
+        P._check_point(x, "x")
+        return P._linear(M, x)
+
+    def expmap(self, x: Tensor, u: Tensor) -> Tensor:
+        """``x + u``."""
+        P._check_pair(x, u, "x", "u")
+        return x + u
+
+    def logmap(self, x: Tensor, y: Tensor) -> Tensor:
+        """``y - x``."""
+        P._check_pair(x, y, "x", "y")
+        return y - x
+
+    def expmap0(self, u: Tensor) -> Tensor:
+        """The identity."""
+        P._check_point(u, "u")
+        return u
+
+    def logmap0(self, y: Tensor) -> Tensor:
+        """The identity."""
+        P._check_point(y, "y")
+        return y
+
+    def dist(self, x: Tensor, y: Tensor, keepdim: bool = False) -> Tensor:
+        """``|x - y|``; ``(..., D) -> (...)``."""
+        P._check_pair(x, y, "x", "y")
+        return torch.linalg.vector_norm(x - y, dim=-1, keepdim=keepdim)
+
+    def project(self, x: Tensor) -> Tensor:
+        """The identity."""
+        P._check_point(x, "x")
+        return x
+
+    def lambda_x(self, x: Tensor, keepdim: bool = False) -> Tensor:
+        """``1`` everywhere; ``(..., D) -> (...)``."""
+        P._check_point(x, "x")
+        return torch.ones_like(x[..., :1] if keepdim else x[..., 0])
+
+    def inner(self, x: Tensor, u: Tensor, v: Tensor, keepdim: bool = False) -> Tensor:
+        """``<u, v>``."""
+        P._check_pair(x, u, "x", "u")
+        P._check_pair(x, v, "x", "v")
+        return (u * v).sum(dim=-1, keepdim=keepdim)
+
+    def norm(self, x: Tensor, u: Tensor, keepdim: bool = False) -> Tensor:
+        """``|u|``."""
+        P._check_pair(x, u, "x", "u")
+        return torch.linalg.vector_norm(u, dim=-1, keepdim=keepdim)
+
+    def gyration(self, u: Tensor, v: Tensor, w: Tensor) -> Tensor:
+        """``w`` (flat space has trivial gyrations)."""
+        P._check_pair(u, v, "u", "v")
+        P._check_pair(u, w, "u", "w")
+        return w.expand(torch.broadcast_shapes(u.shape, v.shape, w.shape))
+
+    def transp(self, x: Tensor, y: Tensor, v: Tensor) -> Tensor:
+        """``v`` (the identity)."""
+        P._check_pair(x, y, "x", "y")
+        P._check_pair(x, v, "x", "v")
+        return v.expand(torch.broadcast_shapes(x.shape, y.shape, v.shape))
+
+    def transp0(self, y: Tensor, u: Tensor) -> Tensor:
+        """``u`` (the identity)."""
+        P._check_pair(y, u, "y", "u")
+        return u.expand(torch.broadcast_shapes(y.shape, u.shape))
+
+    def egrad2rgrad(self, x: Tensor, g: Tensor) -> Tensor:
+        """``g`` (the identity)."""
+        P._check_pair(x, g, "x", "g")
+        return g
+
+    def einstein_midpoint(
+        self, x: Tensor, weights: Tensor | None = None, *, dim: int = -2, keepdim: bool = False
+    ) -> Tensor:
+        """Weighted mean ``sum w_i x_i / sum w_i`` over ``dim``; ``(..., N, D) -> (..., D)``."""
+        dim = P._check_midpoint(x, weights, dim)
+        if weights is None:
+            return x.mean(dim=dim, keepdim=keepdim)
+        w = weights.unsqueeze(-1)
+        num = (w * x).sum(dim=dim, keepdim=keepdim)
+        den = w.sum(dim=dim, keepdim=keepdim)
+        tiny = torch.finfo(x.dtype).tiny
+        den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
+        return num / den
+
+    def poincare_to_klein(self, x: Tensor) -> Tensor:
+        """The identity."""
+        P._check_point(x, "x")
+        return x
+
+    def klein_to_poincare(self, k: Tensor) -> Tensor:
+        """The identity."""
+        P._check_point(k, "k")
+        return k
+
+    def extra_repr(self) -> str:
+        return ""

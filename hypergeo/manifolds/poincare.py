@@ -1,0 +1,555 @@
+r"""Functional Poincaré-ball operations (``hypergeo.poincare``).
+
+Curvature convention: ``c > 0`` names the ball of sectional curvature ``-c``,
+``B_c^n = {x in R^n : c |x|^2 < 1}``, of radius ``1 / sqrt(c)``. The DHANet paper writes the
+curvature itself (``c_paper < 0``); ``c = -c_paper``. Every public function takes ``c``
+keyword-only, as a positive float or a tensor broadcastable to ``(..., 1)``.
+
+Points and tangent vectors are ``(..., D)``: the manifold axis is always the last one and all
+leading axes broadcast. Notation used in the docstrings: ``s = sqrt(c)``, the conformal term
+``L_x = 1 - c |x|^2`` (computed as ``(1 - s|x|)(1 + s|x|)``), the conformal factor
+``lambda_x = 2 / L_x``.
+
+Numerics (see ``docs/numerics.md``): clamp margins come from ``torch.finfo(dtype)``, never
+fixed decimals; norms are safe at zero with the correct (identity) Jacobian of ``expmap0`` and
+``logmap0`` at the origin; distances use the ``asinh`` form on direct differences, which
+reaches the float32 input-rounding floor at every radius; ``logmap`` uses the same distance
+for its length and a cancellation-free numerator for its direction. Points exactly on the
+boundary give finite results (they are treated as lying one rounding step inside it).
+
+Each public function validates ``c`` and the shapes and calls a private kernel; the
+:class:`~hypergeo.PoincareBall` module calls the kernels directly with its own, already
+validated, curvature.
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Real
+
+import torch
+from torch import Tensor
+
+__all__ = [
+    "dist",
+    "egrad2rgrad",
+    "einstein_midpoint",
+    "expmap",
+    "expmap0",
+    "gyration",
+    "inner",
+    "klein_to_poincare",
+    "lambda_x",
+    "logmap",
+    "logmap0",
+    "mobius_add",
+    "mobius_matvec",
+    "mobius_scalar_mul",
+    "norm",
+    "poincare_to_klein",
+    "project",
+    "transp",
+    "transp0",
+]
+
+Curvature = float | Tensor
+
+
+# --------------------------------------------------------------------------------------------
+# validation
+# --------------------------------------------------------------------------------------------
+
+
+def check_curvature(c: Curvature, name: str = "c") -> None:
+    """Raise ``ValueError`` unless ``c`` is a finite positive number or tensor of them."""
+    if isinstance(c, Tensor):
+        if not c.is_floating_point():
+            raise ValueError(f"{name} must be a floating-point tensor, got dtype {c.dtype}")
+        if c.numel() == 0:
+            raise ValueError(f"{name} must not be empty, got shape {tuple(c.shape)}")
+        bad = ~(torch.isfinite(c) & (c > 0))
+        if bool(bad.any()):
+            raise ValueError(
+                f"{name} must be finite and > 0 (the ball of curvature -{name}), got "
+                f"{c.detach().flatten()[:4].tolist()} (shape {tuple(c.shape)})"
+            )
+    elif isinstance(c, Real) and not isinstance(c, bool):
+        if not (math.isfinite(float(c)) and c > 0):
+            raise ValueError(
+                f"{name} must be finite and > 0 (the ball of curvature -{name}), got {c!r}"
+            )
+    else:
+        raise ValueError(f"{name} must be a positive float or tensor, got {type(c).__name__}")
+
+
+def _c(c: Curvature, like: Tensor) -> Tensor:
+    """Validate ``c`` and return it as a tensor of ``like``'s dtype and device."""
+    check_curvature(c)
+    return torch.as_tensor(c, dtype=like.dtype, device=like.device)
+
+
+def _check_point(x: Tensor, name: str) -> None:
+    if not isinstance(x, Tensor):
+        raise ValueError(f"{name} must be a tensor of shape (..., D), got {type(x).__name__}")
+    if x.dim() == 0:
+        raise ValueError(f"{name} must have shape (..., D) with D >= 1, got a 0-d tensor")
+    if not x.is_floating_point():
+        raise ValueError(f"{name} must be a floating-point tensor, got dtype {x.dtype}")
+
+
+def _check_pair(x: Tensor, y: Tensor, xn: str, yn: str) -> None:
+    _check_point(x, xn)
+    _check_point(y, yn)
+    if x.shape[-1] != y.shape[-1]:
+        raise ValueError(
+            f"{xn} and {yn} must share the last (manifold) dimension, got {xn} shape "
+            f"{tuple(x.shape)} and {yn} shape {tuple(y.shape)}"
+        )
+    try:
+        torch.broadcast_shapes(x.shape, y.shape)
+    except RuntimeError:
+        raise ValueError(
+            f"{xn} and {yn} must broadcast over their leading axes, got {xn} shape "
+            f"{tuple(x.shape)} and {yn} shape {tuple(y.shape)}"
+        ) from None
+
+
+# --------------------------------------------------------------------------------------------
+# safe elementary pieces
+# --------------------------------------------------------------------------------------------
+
+
+def _tiny(dtype: torch.dtype) -> float:
+    """Smallest norm treated as non-zero: sqrt of the smallest normal (1e-19 in float32)."""
+    return math.sqrt(torch.finfo(dtype).tiny)
+
+
+def _norm(x: Tensor) -> Tensor:
+    """``|x|`` over the last axis, keepdim, clamped away from 0 (gradient 0 at the origin)."""
+    return torch.linalg.vector_norm(x, dim=-1, keepdim=True).clamp_min(_tiny(x.dtype))
+
+
+def _sq(x: Tensor) -> Tensor:
+    return (x * x).sum(dim=-1, keepdim=True)
+
+
+def _dot(x: Tensor, y: Tensor) -> Tensor:
+    return (x * y).sum(dim=-1, keepdim=True)
+
+
+def _artanh(z: Tensor) -> Tensor:
+    """``artanh`` on ``[0, 1]``, clamped half a rounding step below 1 (finite at the boundary)."""
+    eps = torch.finfo(z.dtype).eps
+    return torch.atanh(z.clamp(max=1.0 - eps / 2))
+
+
+def _tanh_ratio(r: Tensor) -> Tensor:
+    """``tanh(r) / r`` for ``r >= 0`` with the limit 1 at ``r = 0`` (``r`` already clamped)."""
+    return torch.tanh(r) / r
+
+
+def _artanh_ratio(r: Tensor) -> Tensor:
+    """``artanh(r) / r`` for ``r > 0`` (``r`` already clamped away from 0)."""
+    return _artanh(r) / r
+
+
+def _conformal(x: Tensor, sqrt_c: Tensor) -> Tensor:
+    """``L_x = 1 - c|x|^2 = (1 - s|x|)(1 + s|x|)``, keepdim, floored at half an ulp below 1."""
+    sx = sqrt_c * torch.linalg.vector_norm(x, dim=-1, keepdim=True)
+    eps = torch.finfo(x.dtype).eps
+    return (1.0 - sx).clamp_min(eps / 2) * (1.0 + sx)
+
+
+def _max_radius(dtype: torch.dtype) -> float:
+    """Largest ``s|x|`` kept by :func:`project`: two rounding steps inside the boundary."""
+    return 1.0 - torch.finfo(dtype).eps
+
+
+# --------------------------------------------------------------------------------------------
+# kernels: ``c`` is a tensor of the inputs' dtype, already validated
+# --------------------------------------------------------------------------------------------
+
+
+def _project(x: Tensor, c: Tensor) -> Tensor:
+    sqrt_c = c.sqrt()
+    sx = sqrt_c * _norm(x)
+    rmax = _max_radius(x.dtype)
+    scale = torch.where(sx > rmax, rmax / sx, torch.ones_like(sx))
+    return x * scale
+
+
+def _lambda_x(x: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
+    lam = 2.0 / _conformal(x, c.sqrt())
+    return lam if keepdim else lam.squeeze(-1)
+
+
+def _inner(x: Tensor, u: Tensor, v: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
+    lam = _lambda_x(x, c, keepdim=True)
+    out = lam * lam * _dot(u, v)
+    return out if keepdim else out.squeeze(-1)
+
+
+def _tangent_norm(x: Tensor, u: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
+    out = _lambda_x(x, c, keepdim=True) * torch.linalg.vector_norm(u, dim=-1, keepdim=True)
+    return out if keepdim else out.squeeze(-1)
+
+
+def _mobius_add(x: Tensor, y: Tensor, c: Tensor) -> Tensor:
+    x2, y2, xy = _sq(x), _sq(y), _dot(x, y)
+    num = (1 + 2 * c * xy + c * y2) * x + (1 - c * x2) * y
+    den = 1 + 2 * c * xy + c * c * x2 * y2
+    return _project(num / den.clamp_min(torch.finfo(x.dtype).tiny), c)
+
+
+def _expmap0(u: Tensor, c: Tensor) -> Tensor:
+    sqrt_c = c.sqrt()
+    su = sqrt_c * _norm(u)
+    return _project(_tanh_ratio(su) * u, c)
+
+
+def _logmap0(y: Tensor, c: Tensor) -> Tensor:
+    sqrt_c = c.sqrt()
+    sy = sqrt_c * _norm(y)
+    return _artanh_ratio(sy) * y
+
+
+def _expmap(x: Tensor, u: Tensor, c: Tensor) -> Tensor:
+    sqrt_c = c.sqrt()
+    lam = 2.0 / _conformal(x, sqrt_c)
+    su = sqrt_c * _norm(u)
+    second = torch.tanh(lam * su / 2) * u / su
+    return _mobius_add(x, second, c)
+
+
+def _dist_from_diff(diff_norm: Tensor, Lx: Tensor, Ly: Tensor, sqrt_c: Tensor) -> Tensor:
+    """``2/s asinh(s |x - y| / sqrt(L_x L_y))`` from the pieces (all broadcastable)."""
+    return 2.0 / sqrt_c * torch.asinh(sqrt_c * diff_norm / torch.sqrt(Lx * Ly))
+
+
+def _dist(x: Tensor, y: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
+    sqrt_c = c.sqrt()
+    d = _dist_from_diff(_norm(x - y), _conformal(x, sqrt_c), _conformal(y, sqrt_c), sqrt_c)
+    return d if keepdim else d.squeeze(-1)
+
+
+def _logmap(x: Tensor, y: Tensor, c: Tensor) -> Tensor:
+    # -x (+) y = (L_x (y - x) - c |y - x|^2 x) / den: the numerator has no cancellation for
+    # close points, and its length is taken from the accurate distance: |log_x y| = d L_x / 2.
+    sqrt_c = c.sqrt()
+    delta = y - x
+    Lx, Ly = _conformal(x, sqrt_c), _conformal(y, sqrt_c)
+    direction = Lx * delta - c * _sq(delta) * x
+    d = _dist_from_diff(_norm(delta), Lx, Ly, sqrt_c)
+    return (d * Lx / 2) * direction / _norm(direction)
+
+
+def _mobius_scalar_mul(r: Tensor | float, x: Tensor, c: Tensor) -> Tensor:
+    sqrt_c = c.sqrt()
+    sx = sqrt_c * _norm(x)
+    return _project(torch.tanh(r * _artanh(sx)) * x / sx, c)
+
+
+def _mobius_matvec(M: Tensor, x: Tensor, c: Tensor) -> Tensor:
+    sqrt_c = c.sqrt()
+    mx = _linear(M, x)
+    xn = _norm(x)
+    mxn = _norm(mx)
+    sx = sqrt_c * xn
+    out = torch.tanh(mxn / xn * _artanh(sx)) * mx / (mxn * sqrt_c)
+    return _project(out, c)
+
+
+def _linear(M: Tensor, x: Tensor) -> Tensor:
+    """``M x`` with ``M: (out, in)`` or ``(..., out, in)`` and ``x: (..., in)``."""
+    if M.dim() == 2:
+        return torch.nn.functional.linear(x, M)
+    return torch.matmul(M, x.unsqueeze(-1)).squeeze(-1)
+
+
+def _gyration(u: Tensor, v: Tensor, w: Tensor, c: Tensor) -> Tensor:
+    u2, v2 = _sq(u), _sq(v)
+    uv, uw, vw = _dot(u, v), _dot(u, w), _dot(v, w)
+    c2 = c * c
+    a = -c2 * uw * v2 + c * vw + 2 * c2 * uv * vw
+    b = -c2 * vw * u2 - c * uw
+    d = 1 + 2 * c * uv + c2 * u2 * v2
+    return w + 2 * (a * u + b * v) / d.clamp_min(torch.finfo(w.dtype).tiny)
+
+
+def _transp(x: Tensor, y: Tensor, v: Tensor, c: Tensor) -> Tensor:
+    sqrt_c = c.sqrt()
+    return _gyration(y, -x, v, c) * (_conformal(y, sqrt_c) / _conformal(x, sqrt_c))
+
+
+def _transp0(y: Tensor, u: Tensor, c: Tensor) -> Tensor:
+    return u * _conformal(y, c.sqrt())
+
+
+def _egrad2rgrad(x: Tensor, g: Tensor, c: Tensor) -> Tensor:
+    L = _conformal(x, c.sqrt())
+    return g * (L * L / 4)
+
+
+def _poincare_to_klein(x: Tensor, c: Tensor) -> Tensor:
+    return 2 * x / (1 + c * _sq(x))
+
+
+def _klein_to_poincare(k: Tensor, c: Tensor) -> Tensor:
+    # 1 - c|k|^2 = (1 - s|k|)(1 + s|k|), floored like the conformal term.
+    return _project(k / (1 + torch.sqrt(_conformal(k, c.sqrt()))), c)
+
+
+def _einstein_midpoint(
+    x: Tensor, weights: Tensor | None, c: Tensor, dim: int, keepdim: bool
+) -> Tensor:
+    # Möbius gyromidpoint: m = 1/2 (x) ( sum w_i lambda_i x_i / sum w_i (lambda_i - 1) ),
+    # identical to the Einstein midpoint in the Klein model mapped back to the ball.
+    # With lambda_i = 2 / L_i and lambda_i - 1 = (1 + c|x_i|^2) / L_i.
+    Linv = 1.0 / _conformal(x, c.sqrt())
+    num = 2 * Linv * x
+    den = (1 + c * _sq(x)) * Linv
+    if weights is not None:
+        w = weights.unsqueeze(-1)
+        num = num * w
+        den = den * w
+    num = num.sum(dim=dim, keepdim=True)
+    den = den.sum(dim=dim, keepdim=True)
+    tiny = torch.finfo(x.dtype).tiny
+    den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
+    m = _mobius_scalar_mul(0.5, num / den, c)
+    return m if keepdim else m.squeeze(dim)
+
+
+# --------------------------------------------------------------------------------------------
+# public API
+# --------------------------------------------------------------------------------------------
+
+
+def project(x: Tensor, *, c: Curvature) -> Tensor:
+    r"""Pull points onto the open ball: ``x -> x * min(1, (1 - eps) / (s|x|))``.
+
+    ``x: (..., D) -> (..., D)``; ``eps = torch.finfo(x.dtype).eps``. Points already inside the
+    ball by more than two rounding steps are returned unchanged.
+    """
+    _check_point(x, "x")
+    return _project(x, _c(c, x))
+
+
+def lambda_x(x: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
+    r"""Conformal factor ``lambda_x = 2 / (1 - c|x|^2)``.
+
+    ``x: (..., D) -> (...)`` (``(..., 1)`` with ``keepdim``).
+    """
+    _check_point(x, "x")
+    return _lambda_x(x, _c(c, x), keepdim)
+
+
+def inner(x: Tensor, u: Tensor, v: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
+    r"""Riemannian inner product at ``x``: ``<u, v>_x = lambda_x^2 <u, v>``.
+
+    ``x, u, v: (..., D) -> (...)`` (``(..., 1)`` with ``keepdim``).
+    """
+    _check_pair(x, u, "x", "u")
+    _check_pair(x, v, "x", "v")
+    return _inner(x, u, v, _c(c, x), keepdim)
+
+
+def norm(x: Tensor, u: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
+    r"""Riemannian norm of a tangent vector: ``|u|_x = lambda_x |u|``.
+
+    ``x, u: (..., D) -> (...)`` (``(..., 1)`` with ``keepdim``).
+    """
+    _check_pair(x, u, "x", "u")
+    return _tangent_norm(x, u, _c(c, x), keepdim)
+
+
+def mobius_add(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
+    r"""Möbius addition ``x (+) y = ((1 + 2c<x,y> + c|y|^2) x + (1 - c|x|^2) y) / (1 + 2c<x,y> + c^2|x|^2|y|^2)``.
+
+    ``x, y: (..., D) -> (..., D)`` (broadcast). Identities: ``0 (+) x = x (+) 0 = x``,
+    ``(-x) (+) x = 0``, left cancellation ``(-x) (+) (x (+) y) = y``, gyro-commutativity
+    ``x (+) y = gyr[x, y](y (+) x)``. Ungar, *A Gyrovector Space Approach to Hyperbolic
+    Geometry* (2008).
+    """  # noqa: E501
+    _check_pair(x, y, "x", "y")
+    return _mobius_add(x, y, _c(c, x))
+
+
+def mobius_scalar_mul(r: Tensor | float, x: Tensor, *, c: Curvature) -> Tensor:
+    r"""Möbius scalar multiplication ``r (x) x = tanh(r artanh(s|x|)) x / (s|x|)``.
+
+    ``r``: float or tensor broadcastable to ``(..., 1)``; ``x: (..., D) -> (..., D)``.
+    Identities: ``(r1 + r2) (x) x = (r1 (x) x) (+) (r2 (x) x)``,
+    ``(r1 r2) (x) x = r1 (x) (r2 (x) x)``, ``1 (x) x = x``.
+    """
+    _check_point(x, "x")
+    return _mobius_scalar_mul(r, x, _c(c, x))
+
+
+def mobius_matvec(M: Tensor, x: Tensor, *, c: Curvature) -> Tensor:
+    r"""Möbius matrix-vector product ``M (x) x = tanh(|Mx|/|x| artanh(s|x|)) Mx / (s|Mx|)``.
+
+    ``M: (out, in)`` (the ``nn.Linear`` weight layout) or ``(..., out, in)``;
+    ``x: (..., in) -> (..., out)``. Equals ``expmap0(M logmap0(x))``; ``Mx = 0`` maps to the
+    origin. Ganea et al., *Hyperbolic Neural Networks* (NeurIPS 2018).
+    """
+    _check_point(x, "x")
+    if not isinstance(M, Tensor) or M.dim() < 2 or M.shape[-1] != x.shape[-1]:
+        got = tuple(M.shape) if isinstance(M, Tensor) else type(M).__name__
+        raise ValueError(
+            f"M must have shape (out, {x.shape[-1]}) or (..., out, {x.shape[-1]}) to act on x "
+            f"of shape {tuple(x.shape)}, got {got}"
+        )
+    return _mobius_matvec(M, x, _c(c, x))
+
+
+def expmap0(u: Tensor, *, c: Curvature) -> Tensor:
+    r"""Exponential map at the origin ``exp_0(u) = tanh(s|u|) u / (s|u|)``.
+
+    ``u: (..., D) -> (..., D)``. The Jacobian at ``u = 0`` is the identity; results are
+    projected to at most ``1 - eps`` of the radius, so huge ``u`` gives a finite point.
+    """
+    _check_point(u, "u")
+    return _expmap0(u, _c(c, u))
+
+
+def logmap0(y: Tensor, *, c: Curvature) -> Tensor:
+    r"""Logarithmic map at the origin ``log_0(y) = artanh(s|y|) y / (s|y|)``.
+
+    ``y: (..., D) -> (..., D)``; inverse of :func:`expmap0`; identity Jacobian at the origin,
+    finite on the boundary.
+    """
+    _check_point(y, "y")
+    return _logmap0(y, _c(c, y))
+
+
+def expmap(x: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
+    r"""Exponential map ``exp_x(u) = x (+) (tanh(s lambda_x |u| / 2) u / (s|u|))``.
+
+    ``x, u: (..., D) -> (..., D)``; ``u`` is a tangent vector at ``x``.
+    """
+    _check_pair(x, u, "x", "u")
+    return _expmap(x, u, _c(c, x))
+
+
+def logmap(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
+    r"""Logarithmic map ``log_x(y) = (2 / (s lambda_x)) artanh(s|-x (+) y|) (-x (+) y) / |-x (+) y|``.
+
+    ``x, y: (..., D) -> (..., D)``. Computed with the length ``d(x, y) / lambda_x`` from the
+    accurate :func:`dist` and the direction ``L_x (y - x) - c|y - x|^2 x`` (the numerator of
+    ``-x (+) y`` without cancellation), so ``|log_x y|_x = d(x, y)`` to rounding.
+    """  # noqa: E501
+    _check_pair(x, y, "x", "y")
+    return _logmap(x, y, _c(c, x))
+
+
+def dist(x: Tensor, y: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
+    r"""Geodesic distance ``d(x, y) = 2/s asinh(s|x - y| / sqrt(L_x L_y))``.
+
+    ``x, y: (..., D) -> (...)`` (``(..., 1)`` with ``keepdim``). Equal to
+    ``(1/s) arcosh(1 + 2c|x - y|^2 / (L_x L_y))`` and to ``2/s artanh(s|-x (+) y|)``, but
+    accurate to the input rounding for close points near the boundary.
+    """
+    _check_pair(x, y, "x", "y")
+    return _dist(x, y, _c(c, x), keepdim)
+
+
+def gyration(u: Tensor, v: Tensor, w: Tensor, *, c: Curvature) -> Tensor:
+    r"""Gyration ``gyr[u, v] w = -(u (+) v) (+) (u (+) (v (+) w))`` in closed form.
+
+    ``u, v, w: (..., D) -> (..., D)``. An isometry of the ball fixing the origin; it makes
+    Möbius addition gyro-commutative: ``u (+) v = gyr[u, v](v (+) u)``.
+    """
+    _check_pair(u, v, "u", "v")
+    _check_pair(u, w, "u", "w")
+    return _gyration(u, v, w, _c(c, u))
+
+
+def transp(x: Tensor, y: Tensor, v: Tensor, *, c: Curvature) -> Tensor:
+    r"""Parallel transport along the geodesic ``x -> y``: ``P(v) = gyr[y, -x] v lambda_x / lambda_y``.
+
+    ``x, y, v: (..., D) -> (..., D)``; preserves ``<u, v>_x``.
+    """  # noqa: E501
+    _check_pair(x, y, "x", "y")
+    _check_pair(x, v, "x", "v")
+    return _transp(x, y, v, _c(c, x))
+
+
+def transp0(y: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
+    r"""Parallel transport from the origin to ``y``: ``P(u) = u lambda_0 / lambda_y = u L_y``.
+
+    ``y, u: (..., D) -> (..., D)``.
+    """
+    _check_pair(y, u, "y", "u")
+    return _transp0(y, u, _c(c, y))
+
+
+def egrad2rgrad(x: Tensor, g: Tensor, *, c: Curvature) -> Tensor:
+    r"""Riemannian gradient from the Euclidean one: ``grad_R = g / lambda_x^2``.
+
+    ``x, g: (..., D) -> (..., D)``.
+    """
+    _check_pair(x, g, "x", "g")
+    return _egrad2rgrad(x, g, _c(c, x))
+
+
+def poincare_to_klein(x: Tensor, *, c: Curvature) -> Tensor:
+    r"""Poincaré ball to Beltrami-Klein model: ``k = 2x / (1 + c|x|^2)``.
+
+    ``x: (..., D) -> (..., D)``.
+    """
+    _check_point(x, "x")
+    return _poincare_to_klein(x, _c(c, x))
+
+
+def klein_to_poincare(k: Tensor, *, c: Curvature) -> Tensor:
+    r"""Beltrami-Klein model to Poincaré ball: ``x = k / (1 + sqrt(1 - c|k|^2))``.
+
+    ``k: (..., D) -> (..., D)``.
+    """
+    _check_point(k, "k")
+    return _klein_to_poincare(k, _c(c, k))
+
+
+def _check_midpoint(x: Tensor, weights: Tensor | None, dim: int) -> int:
+    _check_point(x, "x")
+    if x.dim() < 2:
+        raise ValueError(f"x must have shape (..., N, D) with a points axis, got {tuple(x.shape)}")
+    ndim = x.dim()
+    if not -ndim <= dim < ndim:
+        raise ValueError(f"dim must index a points axis of x (shape {tuple(x.shape)}), got {dim}")
+    pos = dim % ndim
+    if pos == ndim - 1:
+        raise ValueError(
+            f"dim must not be the last (manifold) axis of x (shape {tuple(x.shape)}), got {dim}"
+        )
+    if weights is not None:
+        try:
+            torch.broadcast_shapes(weights.shape, x.shape[:-1])
+        except RuntimeError:
+            raise ValueError(
+                f"weights must broadcast to x.shape[:-1] = {tuple(x.shape[:-1])}, got shape "
+                f"{tuple(weights.shape)}"
+            ) from None
+    return pos - ndim  # negative index, also valid for the keepdim'ed statistics
+
+
+def einstein_midpoint(
+    x: Tensor,
+    weights: Tensor | None = None,
+    *,
+    c: Curvature,
+    dim: int = -2,
+    keepdim: bool = False,
+) -> Tensor:
+    r"""Weighted Einstein midpoint ``m = 1/2 (x) (sum_i w_i lambda_i x_i / sum_i w_i (lambda_i - 1))``.
+
+    ``x: (..., N, D)``, ``weights: x.shape[:-1]`` (broadcastable, non-negative; zeros mask
+    points out) ``-> (..., D)`` with the ``dim`` axis reduced (kept with ``keepdim``). This
+    Möbius gyromidpoint equals the Einstein midpoint ``sum gamma_i w_i k_i / sum gamma_i w_i``
+    of the Klein-model points ``k_i`` mapped back to the ball (Ungar 2008), without the
+    explicit Klein step. The midpoint of identical points is the point; all-zero weights give
+    the origin.
+    """  # noqa: E501
+    dim = _check_midpoint(x, weights, dim)
+    return _einstein_midpoint(x, weights, _c(c, x), dim, keepdim)
