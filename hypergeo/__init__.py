@@ -5,8 +5,22 @@ Poincaré-ball operations (:mod:`hypergeo.poincare`), manifold objects
 "hyperbolic vs Euclidean" is one argument.
 """
 
+from . import nn, optim
+from .graph import KNN, knn, knn_gather, knn_graph
 from .manifolds import Euclidean, Manifold, PoincareBall, poincare
 
 __version__ = "0.1.0"
 
-__all__ = ["Euclidean", "Manifold", "PoincareBall", "__version__", "poincare"]
+__all__ = [
+    "KNN",
+    "Euclidean",
+    "Manifold",
+    "PoincareBall",
+    "__version__",
+    "knn",
+    "knn_gather",
+    "knn_graph",
+    "nn",
+    "optim",
+    "poincare",
+]

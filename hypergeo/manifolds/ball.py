@@ -168,3 +168,8 @@ class PoincareBall(Manifold):
         """``k / (1 + sqrt(1 - c|k|^2))``; see :func:`hypergeo.poincare.klein_to_poincare`."""
         P._check_point(k, "k")
         return P._klein_to_poincare(k, self._curv(k))
+
+    def cdist(self, x: Tensor, y: Tensor) -> Tensor:
+        """Pairwise geodesic distances ``(..., N, M)``; see :func:`hypergeo.poincare.cdist`."""
+        P._check_point_sets(x, y, "x", "y")
+        return P._cdist(x, y, self._curv(x))

@@ -96,3 +96,7 @@ class Manifold(nn.Module, ABC):
     @abstractmethod
     def klein_to_poincare(self, k: Tensor) -> Tensor:
         """From the Klein model; ``(..., D) -> (..., D)``."""
+
+    @abstractmethod
+    def cdist(self, x: Tensor, y: Tensor) -> Tensor:
+        """Distances ``D_ij = d(x_i, y_j)``; ``(..., N, D), (..., M, D) -> (..., N, M)``."""

@@ -131,3 +131,13 @@ class Euclidean(Manifold):
 
     def extra_repr(self) -> str:
         return ""
+
+    def cdist(self, x: Tensor, y: Tensor) -> Tensor:
+        """``D_ij = |x_i - y_j|``; ``(..., N, D), (..., M, D) -> (..., N, M)``.
+
+        One matrix product with the close pairs recomputed from direct differences (as
+        :func:`hypergeo.poincare.cdist`), so there is no cancellation and the gradient at
+        coincident points is zero, where ``torch.cdist``'s matrix-product path is not exact.
+        """
+        P._check_point_sets(x, y, "x", "y")
+        return P._pairwise_diff_norm(x, y)

@@ -25,12 +25,15 @@ validated, curvature.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from numbers import Real
 
 import torch
 from torch import Tensor
 
 __all__ = [
+    "cdist",
     "dist",
     "egrad2rgrad",
     "einstein_midpoint",
@@ -155,8 +158,13 @@ def _artanh_ratio(r: Tensor) -> Tensor:
 
 def _conformal(x: Tensor, sqrt_c: Tensor) -> Tensor:
     """``L_x = 1 - c|x|^2 = (1 - s|x|)(1 + s|x|)``, keepdim, floored at half an ulp below 1."""
-    sx = sqrt_c * torch.linalg.vector_norm(x, dim=-1, keepdim=True)
-    eps = torch.finfo(x.dtype).eps
+    return _conformal_of_norm(torch.linalg.vector_norm(x, dim=-1, keepdim=True), sqrt_c)
+
+
+def _conformal_of_norm(n: Tensor, sqrt_c: Tensor) -> Tensor:
+    """:func:`_conformal` from a precomputed ``|x|`` (keepdim)."""
+    sx = sqrt_c * n
+    eps = torch.finfo(n.dtype).eps
     return (1.0 - sx).clamp_min(eps / 2) * (1.0 + sx)
 
 
@@ -174,8 +182,9 @@ def _project(x: Tensor, c: Tensor) -> Tensor:
     sqrt_c = c.sqrt()
     sx = sqrt_c * _norm(x)
     rmax = _max_radius(x.dtype)
-    scale = torch.where(sx > rmax, rmax / sx, torch.ones_like(sx))
-    return x * scale
+    # rmax / max(sx, rmax) is exactly 1 inside; unlike a where() on rmax / sx, its backward
+    # never divides by a vanishing sx (which gave NaN curvature gradients at the origin).
+    return x * (rmax / sx.clamp_min(rmax))
 
 
 def _lambda_x(x: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
@@ -195,10 +204,16 @@ def _tangent_norm(x: Tensor, u: Tensor, c: Tensor, keepdim: bool = False) -> Ten
 
 
 def _mobius_add(x: Tensor, y: Tensor, c: Tensor) -> Tensor:
-    x2, y2, xy = _sq(x), _sq(y), _dot(x, y)
-    num = (1 + 2 * c * xy + c * y2) * x + (1 - c * x2) * y
-    den = 1 + 2 * c * xy + c * c * x2 * y2
-    return _project(num / den.clamp_min(torch.finfo(x.dtype).tiny), c)
+    # With z = x + y: num = L_x z + c|z|^2 x and den = 1 + 2c<x,y> + c^2|x|^2|y|^2
+    # = L_x L_y + c|z|^2, a sum of non-negative terms. The textbook form cancels to O(depth^2)
+    # for x ~ -y near the boundary (e.g. (-x) (+) y for close x, y, as in logmap / transp).
+    sqrt_c = c.sqrt()
+    Lx, Ly = _conformal(x, sqrt_c), _conformal(y, sqrt_c)
+    z = x + y
+    cz2 = c * _sq(z)
+    inv = 1.0 / (Lx * Ly + cz2).clamp_min(torch.finfo(x.dtype).tiny)
+    # scalars first, then two fused passes over the vectors
+    return _project(torch.addcmul(z * (Lx * inv), x, cz2 * inv), c)
 
 
 def _expmap0(u: Tensor, c: Tensor) -> Tensor:
@@ -228,7 +243,9 @@ def _dist_from_diff(diff_norm: Tensor, Lx: Tensor, Ly: Tensor, sqrt_c: Tensor) -
 
 def _dist(x: Tensor, y: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
     sqrt_c = c.sqrt()
-    d = _dist_from_diff(_norm(x - y), _conformal(x, sqrt_c), _conformal(y, sqrt_c), sqrt_c)
+    # The unclamped norm: d(x, x) = 0 exactly; its backward is 0 (not NaN) at x == y.
+    diff = torch.linalg.vector_norm(x - y, dim=-1, keepdim=True)
+    d = _dist_from_diff(diff, _conformal(x, sqrt_c), _conformal(y, sqrt_c), sqrt_c)
     return d if keepdim else d.squeeze(-1)
 
 
@@ -240,7 +257,11 @@ def _logmap(x: Tensor, y: Tensor, c: Tensor) -> Tensor:
     Lx, Ly = _conformal(x, sqrt_c), _conformal(y, sqrt_c)
     direction = Lx * delta - c * _sq(delta) * x
     d = _dist_from_diff(_norm(delta), Lx, Ly, sqrt_c)
-    return (d * Lx / 2) * direction / _norm(direction)
+    # |direction| ~ L_x |delta| is floored at L_x * tiny, matching the floor of |delta|, so
+    # that log_x(y) -> y - x (identity Jacobian) also at y == x.
+    dn = torch.linalg.vector_norm(direction, dim=-1, keepdim=True)
+    dn = torch.maximum(dn, Lx * _tiny(x.dtype))
+    return (d * Lx / 2) * direction / dn
 
 
 def _mobius_scalar_mul(r: Tensor | float, x: Tensor, c: Tensor) -> Tensor:
@@ -267,13 +288,23 @@ def _linear(M: Tensor, x: Tensor) -> Tensor:
 
 
 def _gyration(u: Tensor, v: Tensor, w: Tensor, c: Tensor) -> Tensor:
-    u2, v2 = _sq(u), _sq(v)
-    uv, uw, vw = _dot(u, v), _dot(u, w), _dot(v, w)
-    c2 = c * c
-    a = -c2 * uw * v2 + c * vw + 2 * c2 * uv * vw
-    b = -c2 * vw * u2 - c * uw
-    d = 1 + 2 * c * uv + c2 * u2 * v2
-    return w + 2 * (a * u + b * v) / d.clamp_min(torch.finfo(w.dtype).tiny)
+    # The closed form w + 2(a u + b v) / d (Ungar 2008) rewritten with z = u + v: every term
+    # of the numerator carries z and d = L_u L_v + c|z|^2 has no cancellation, so gyr[u, v]
+    # stays accurate for u ~ -v near the boundary (transp between close points).
+    # Five reductions, as the textbook form: |v|^2 = |u|^2 - 2<u,z> + |z|^2 carries an absolute
+    # error of a few eps/c, which is all L_v needs. num = alpha u + beta z with the scalars
+    # formed first (two fused passes over the vectors).
+    sqrt_c, tiny = c.sqrt(), torch.finfo(w.dtype).tiny
+    z = u + v
+    u2, z2 = _sq(u), _sq(z)
+    uz, zw, uw = _dot(u, z), _dot(z, w), _dot(u, w)
+    Lu = _conformal_of_norm(u2.clamp_min(tiny).sqrt(), sqrt_c)
+    Lv = _conformal_of_norm((u2 - 2 * uz + z2).clamp_min(tiny).sqrt(), sqrt_c)
+    two_over_d = 2.0 / (Lu * Lv + c * z2).clamp_min(tiny)
+    cLu, c2 = c * Lu, c * c
+    alpha = (cLu * zw + c2 * (2 * uz * zw - uw * z2)) * two_over_d
+    beta = -(cLu * uw + c2 * u2 * zw) * two_over_d
+    return torch.addcmul(torch.addcmul(w, alpha, u), beta, z)
 
 
 def _transp(x: Tensor, y: Tensor, v: Tensor, c: Tensor) -> Tensor:
@@ -302,21 +333,40 @@ def _klein_to_poincare(k: Tensor, c: Tensor) -> Tensor:
 def _einstein_midpoint(
     x: Tensor, weights: Tensor | None, c: Tensor, dim: int, keepdim: bool
 ) -> Tensor:
-    # Möbius gyromidpoint: m = 1/2 (x) ( sum w_i lambda_i x_i / sum w_i (lambda_i - 1) ),
-    # identical to the Einstein midpoint in the Klein model mapped back to the ball.
-    # With lambda_i = 2 / L_i and lambda_i - 1 = (1 + c|x_i|^2) / L_i.
-    Linv = 1.0 / _conformal(x, c.sqrt())
-    num = 2 * Linv * x
-    den = (1 + c * _sq(x)) * Linv
+    # Möbius gyromidpoint m = 1/2 (x) k, k = sum w_i lambda_i x_i / sum w_i (lambda_i - 1) (the
+    # Einstein midpoint of the Klein points mapped back to the ball), evaluated without
+    # cancellation: with a_i = w_i / L_i, N = sum 2 a_i x_i and D = sum a_i (1 + c|x_i|^2)
+    # (k = N / D), 1/2 (x) k = k / (1 + sqrt(1 - c|k|^2)) = N / (D + sqrt(Q)), where
+    # Q = D^2 - c|N|^2 = W^2 + 4 c A sum_i a_i |x_i - xbar|^2 (W = sum w_i, A = sum a_i,
+    # xbar = sum a_i x_i / A) is a sum of non-negative terms: identical points come back exact.
+    # The points axis goes to -2 so the weighted sum S = sum a_i x_i is one matrix product.
     if weights is not None:
-        w = weights.unsqueeze(-1)
-        num = num * w
-        den = den * w
-    num = num.sum(dim=dim, keepdim=True)
-    den = den.sum(dim=dim, keepdim=True)
+        shape = torch.broadcast_shapes(weights.shape, x.shape[:-1])
+        x, weights = x.expand(*shape, x.shape[-1]), weights.expand(shape)
+    if dim != -2:
+        x = x.movedim(dim, -2)
+        weights = None if weights is None else weights.movedim(dim + 1, -1)
     tiny = torch.finfo(x.dtype).tiny
-    den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
-    m = _mobius_scalar_mul(0.5, num / den, c)
+    n = torch.linalg.vector_norm(x, dim=-1, keepdim=True)
+    a = 1.0 / _conformal_of_norm(n, c.sqrt())
+    if weights is None:
+        W = torch.tensor(float(x.shape[-2]), dtype=x.dtype, device=x.device)
+    else:
+        w = weights.unsqueeze(-1).to(x.dtype)
+        a = a * w
+        W = w.sum(dim=-2, keepdim=True)
+    A = a.sum(dim=-2, keepdim=True)
+    A = torch.where(A.abs() < tiny, torch.full_like(A, tiny), A)
+    with _full_precision_matmul():  # no TF32 / bfloat16 for this reduction
+        S = torch.matmul(a.transpose(-1, -2), x)
+    D = (a * (1 + c * (n * n))).sum(dim=-2, keepdim=True)
+    # sum a_i |x_i - xbar|^2 is stationary in xbar, so the centre is detached (exact gradient).
+    r = torch.linalg.vector_norm(x - (S / A).detach(), dim=-1, keepdim=True)
+    spread = (a * (r * r)).sum(dim=-2, keepdim=True)
+    Q = (W * W + 4 * c * A * spread).clamp_min(tiny)
+    m = _project(2 * S / (D + torch.sqrt(Q)), c)
+    if dim != -2:
+        m = m.movedim(-2, dim)
     return m if keepdim else m.squeeze(dim)
 
 
@@ -553,3 +603,116 @@ def einstein_midpoint(
     """  # noqa: E501
     dim = _check_midpoint(x, weights, dim)
     return _einstein_midpoint(x, weights, _c(c, x), dim, keepdim)
+
+
+# --------------------------------------------------------------------------------------------
+# pairwise distances: one matrix product, direct differences where it would be inaccurate
+# --------------------------------------------------------------------------------------------
+
+#: Elements per temporary block (rows x columns or rows x features) of the pairwise kernels.
+_BLOCK_ELEMS = 2**23
+
+
+@contextmanager
+def _full_precision_matmul() -> Iterator[None]:
+    """Run float32 matrix products in full float32 (no TF32 / bfloat16), then restore."""
+    previous = torch.get_float32_matmul_precision()
+    if previous == "highest":
+        yield
+        return
+    torch.set_float32_matmul_precision("highest")
+    try:
+        yield
+    finally:
+        torch.set_float32_matmul_precision(previous)
+
+
+def _gram_error(dtype: torch.dtype, d: int) -> float:
+    """``g`` with ``|fl(|x|^2 + |y|^2 - 2<x, y>) - |x - y|^2| <= g (|x| + |y|)^2``.
+
+    The dot-product bound ``gamma_n = n u`` (Higham, *Accuracy and Stability of Numerical
+    Algorithms*, Thm 3.5) for the ``D + 3`` terms of an augmented product, the rounding of the
+    norms, of the centring and of the weights, with a safety factor 2; ``u = eps / 2``.
+    """
+    return 4.0 * (d + 8) * (torch.finfo(dtype).eps / 2)
+
+
+def _pairwise_diff_norm(x: Tensor, y: Tensor) -> Tensor:
+    """``|x_i - y_j|`` for ``x: (..., N, D)``, ``y: (..., M, D)`` -> ``(..., N, M)``.
+
+    One matrix product on coordinates centred at the mean of ``y``; the pairs whose rounding
+    bound ``g (|x_i| + |y_j|)^2`` is not below ``sqrt(u) |x_i - y_j|^2`` (``u = eps / 2``:
+    close pairs, the diagonal of ``x`` against itself) are recomputed from direct
+    differences. So no entry has a relative error above ``sqrt(u) / 2`` (``1.2e-4`` in
+    float32, ``5e-9`` in float64) even in the worst case, there is no cancellation, and the
+    gradient at coincident points is zero, not NaN.
+    """
+    centre = y.detach().mean(dim=-2, keepdim=True)
+    xc, yc = x - centre, y - centre
+    nx2, ny2 = _sq(xc), _sq(yc)
+    xa = torch.cat([xc, nx2, torch.ones_like(nx2)], dim=-1)
+    ya = torch.cat([-2.0 * yc, torch.ones_like(ny2), ny2], dim=-1)
+    with _full_precision_matmul():
+        sq = torch.matmul(xa, ya.transpose(-1, -2))
+    with torch.no_grad():
+        g = _gram_error(x.dtype, x.shape[-1]) / math.sqrt(torch.finfo(x.dtype).eps / 2)
+        bound = (nx2.sqrt() + ny2.sqrt().transpose(-1, -2)).square_().mul_(g)
+        where = (sq.detach() <= bound).nonzero(as_tuple=True)
+    out = sq.clamp_min(torch.finfo(x.dtype).tiny).sqrt()
+    if where[0].numel() == 0:
+        return out
+    batch = sq.shape[:-2]
+    xe = x.expand(*batch, *x.shape[-2:])
+    ye = y.expand(*batch, *y.shape[-2:])
+    step = max(1, _BLOCK_ELEMS // max(1, x.shape[-1]))
+    parts = []
+    for s in range(0, where[0].numel(), step):
+        sel = tuple(w[s : s + step] for w in where)
+        diff = xe[(*sel[:-1],)] - ye[(*sel[:-2], sel[-1])]
+        parts.append(_norm(diff).squeeze(-1))
+    return out.index_put(where, torch.cat(parts))
+
+
+def _cdist(x: Tensor, y: Tensor, c: Tensor) -> Tensor:
+    sqrt_c = c.sqrt()
+    Lx = _conformal(x, sqrt_c)
+    Ly = _conformal(y, sqrt_c).transpose(-1, -2)
+    return _dist_from_diff(_pairwise_diff_norm(x, y), Lx, Ly, sqrt_c)
+
+
+def _check_point_sets(x: Tensor, y: Tensor, xn: str, yn: str) -> None:
+    """Validate ``x: (..., N, D)`` and ``y: (..., M, D)`` with broadcastable batch shapes."""
+    _check_point(x, xn)
+    _check_point(y, yn)
+    for t, n in ((x, xn), (y, yn)):
+        if t.dim() < 2:
+            raise ValueError(
+                f"{n} must have shape (..., N, D) with a points axis, got {tuple(t.shape)}"
+            )
+    if x.shape[-1] != y.shape[-1]:
+        raise ValueError(
+            f"{xn} and {yn} must share the last (manifold) dimension, got {xn} shape "
+            f"{tuple(x.shape)} and {yn} shape {tuple(y.shape)}"
+        )
+    try:
+        torch.broadcast_shapes(x.shape[:-2], y.shape[:-2])
+    except RuntimeError:
+        raise ValueError(
+            f"{xn} and {yn} must have broadcastable batch shapes (...), got {xn} shape "
+            f"{tuple(x.shape)} and {yn} shape {tuple(y.shape)}"
+        ) from None
+
+
+def cdist(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
+    r"""Pairwise geodesic distances ``D_ij = 2/s asinh(s|x_i - y_j| / sqrt(L_{x_i} L_{y_j}))``.
+
+    ``x: (..., N, D)``, ``y: (..., M, D)`` (batch axes broadcast) ``-> (..., N, M)``; ball of
+    curvature ``-c``. ``|x_i - y_j|`` comes from one matrix product, with the close pairs
+    (where the product would cancel) recomputed from direct differences, so every entry is
+    as accurate as :func:`dist` and the diagonal of ``cdist(x, x)`` is zero (to the norm floor
+    ``sqrt(finfo.tiny)``) with a zero gradient. Memory is the
+    ``(..., N, M)`` output; for nearest neighbours use :func:`hypergeo.knn`, which never
+    builds it.
+    """
+    _check_point_sets(x, y, "x", "y")
+    return _cdist(x, y, _c(c, x))

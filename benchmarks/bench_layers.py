@@ -1,0 +1,118 @@
+"""Forward + backward of DHGC and IHGC at DHANet sizes, hyperbolic vs Euclidean, one run.
+
+Run: ``python -m pytest benchmarks/bench_layers.py --benchmark-enable``. Sizes: B = 8,
+N = 778 (hand) / 642 (object), 64-d features, k = 16; IHGC gets a 32x64x64 shallow map and
+64x8x8 deep maps (the paper's). The ratio table (hyperbolic / Euclidean median time, and the
+activation memory saved for backward) is printed at the end of the module; ratios come from
+one process, so machine load affects both sides alike. Set ``HYPERGEO_BENCH_THREADS``
+(default 1) for the torch thread count.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+
+import pytest
+import torch
+
+import hypergeo
+from hypergeo.nn import DHGC, IHGC
+
+B, DIM, K = 8, 64, 16
+SIZES = {"hand": 778, "object": 642}
+RESULTS: dict[tuple[str, str, str], dict[str, float]] = {}
+
+
+def _manifold(kind: str) -> hypergeo.Manifold:
+    return hypergeo.PoincareBall(c=1.0) if kind == "H" else hypergeo.Euclidean()
+
+
+def make_step(layer_name: str, n: int, kind: str) -> Callable[[], None]:
+    """One forward + backward closure; inputs and weights fixed by seed."""
+    torch.manual_seed(0)
+    manifold = _manifold(kind)
+    mesh = manifold.expmap0(0.3 * torch.randn(B, n, DIM)).requires_grad_()
+    if layer_name == "DHGC":
+        layer = DHGC(DIM, DIM, K, manifold)
+
+        def step() -> None:
+            layer(mesh).sum().backward()
+
+    else:
+        layer = IHGC(DIM, 32, 64, 64, DIM, K, manifold)
+        maps = (torch.randn(B, 32, 64, 64), torch.randn(B, 64, 8, 8), torch.randn(B, 64, 8, 8))
+
+        def step() -> None:
+            layer(mesh, *maps).sum().backward()
+
+    return step
+
+
+def saved_activation_bytes(step: Callable[[], None]) -> int:
+    """Bytes of the distinct storages autograd saves for backward during one step."""
+    seen: dict[int, int] = {}
+
+    def pack(t: torch.Tensor) -> torch.Tensor:
+        parts = (
+            [t] if t.layout == torch.strided else [t.crow_indices(), t.col_indices(), t.values()]
+        )
+        for part in parts:
+            s = part.untyped_storage()
+            seen[s.data_ptr()] = s.nbytes()
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        step()
+    return sum(seen.values())
+
+
+CASES = [(layer, mesh, kind) for layer in ("DHGC", "IHGC") for mesh in SIZES for kind in "HE"]
+
+
+@pytest.mark.parametrize(("layer_name", "mesh", "kind"), CASES)
+def test_forward_backward(benchmark, layer_name: str, mesh: str, kind: str) -> None:
+    step = make_step(layer_name, SIZES[mesh], kind)
+    benchmark.group = f"{layer_name} {mesh} (N={SIZES[mesh]})"
+    benchmark.extra_info["manifold"] = "PoincareBall" if kind == "H" else "Euclidean"
+    mem = saved_activation_bytes(step)
+    benchmark.extra_info["saved_MiB"] = mem / 2**20
+    benchmark.pedantic(step, rounds=5, warmup_rounds=1)
+    if benchmark.stats is not None:  # None when benchmarks are disabled
+        RESULTS[(layer_name, mesh, kind)] = {
+            "median_ms": benchmark.stats.stats.median * 1e3,
+            "saved_MiB": mem / 2**20,
+        }
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _ratio_table(pytestconfig: pytest.Config):
+    # One thread by default: on a shared machine OpenMP threads contend and distort both sides;
+    # HYPERGEO_BENCH_THREADS overrides it.
+    before = torch.get_num_threads()
+    threads = int(os.environ.get("HYPERGEO_BENCH_THREADS", "1"))
+    torch.set_num_threads(threads)
+    yield
+    torch.set_num_threads(before)
+    if not RESULTS:
+        return
+    tr = pytestconfig.pluginmanager.get_plugin("terminalreporter")
+    lines = [
+        "",
+        "| layer | mesh | H median (ms) | EU median (ms) | H / EU | H saved MiB | EU saved MiB |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for layer_name in ("DHGC", "IHGC"):
+        for mesh in SIZES:
+            h, e = RESULTS.get((layer_name, mesh, "H")), RESULTS.get((layer_name, mesh, "E"))
+            if h and e:
+                lines.append(
+                    f"| {layer_name} | {mesh} (N={SIZES[mesh]}) | {h['median_ms']:.1f} | "
+                    f"{e['median_ms']:.1f} | {h['median_ms'] / e['median_ms']:.2f} | "
+                    f"{h['saved_MiB']:.1f} | {e['saved_MiB']:.1f} |"
+                )
+    lines.append(f"torch {torch.__version__}, {threads} thread(s), B={B}, k={K}, float32")
+    capman = pytestconfig.pluginmanager.getplugin("capturemanager")
+    with capman.global_and_fixture_disabled():  # teardown output is captured otherwise
+        for line in lines:
+            tr.write_line(line)

@@ -1,0 +1,64 @@
+"""Gather neighbour features by index: the companion of :func:`hypergeo.knn`."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def _gather_flat(x: Tensor, idx: Tensor) -> Tensor:
+    """``out[b, n, j] = x[b, idx[b, n, j]]`` for ``x: (B, M, F)``, ``idx: (B, N, k)``.
+
+    One ``index_select`` on the flattened points (offset by ``b * M``); no ``(B, N, M, F)``
+    broadcast is built. Differentiable in ``x`` (the backward is an ``index_add``).
+    """
+    B, M, F = x.shape
+    offset = torch.arange(B, device=idx.device, dtype=idx.dtype).mul_(M).view(B, 1, 1)
+    flat = (idx + offset).reshape(-1)
+    out = x.reshape(B * M, F).index_select(0, flat)
+    return out.view(*idx.shape, F)
+
+
+def knn_gather(x: Tensor, idx: Tensor) -> Tensor:
+    r"""Neighbour features ``out[..., n, j, :] = x[..., idx[..., n, j], :]``.
+
+    Shapes: ``x: (..., M, D)``, ``idx: (..., N, k)`` integer indices into ``x``'s points axis
+    (the ``idx`` of :func:`hypergeo.knn`), batch axes broadcast ``-> (..., N, k, D)``.
+    Implemented as one flat ``index_select`` (memory ``O(N k D)``, never ``O(N M D)``);
+    differentiable with respect to ``x``. Works for points of any manifold (it only indexes).
+
+    Example:
+        >>> import torch, hypergeo
+        >>> x = torch.arange(12.0).view(1, 4, 3)
+        >>> hypergeo.knn_gather(x, torch.tensor([[[3, 0]]])).shape
+        torch.Size([1, 1, 2, 3])
+    """
+    if not isinstance(x, Tensor) or x.dim() < 2:
+        got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+        raise ValueError(f"x must have shape (..., M, D), got {got}")
+    if not isinstance(idx, Tensor) or idx.dim() < 2:
+        got = tuple(idx.shape) if isinstance(idx, Tensor) else type(idx).__name__
+        raise ValueError(f"idx must have shape (..., N, k), got {got}")
+    if idx.dtype.is_floating_point or idx.dtype.is_complex or idx.dtype == torch.bool:
+        raise ValueError(f"idx must be an integer tensor, got dtype {idx.dtype}")
+    try:
+        batch = torch.broadcast_shapes(x.shape[:-2], idx.shape[:-2])
+    except RuntimeError:
+        raise ValueError(
+            f"x (..., M, D) and idx (..., N, k) must have broadcastable batch shapes, got x "
+            f"shape {tuple(x.shape)} and idx shape {tuple(idx.shape)}"
+        ) from None
+    M, D = x.shape[-2:]
+    N, k = idx.shape[-2:]
+    if idx.numel() and (bool((idx < 0).any()) or bool((idx >= M).any())):
+        raise ValueError(
+            f"idx must lie in [0, M) = [0, {M}) for x of shape {tuple(x.shape)}, got values in "
+            f"[{int(idx.min())}, {int(idx.max())}]"
+        )
+    idx = idx.to(torch.int64)
+    B = 1
+    for s in batch:
+        B *= s
+    xf = x.expand(*batch, M, D).reshape(B, M, D)
+    idf = idx.expand(*batch, N, k).reshape(B, N, k)
+    return _gather_flat(xf, idf).view(*batch, N, k, D)

@@ -1,0 +1,31 @@
+"""Hyperbolic layers (``hypergeo.nn``); each takes ``manifold=PoincareBall()`` or ``Euclidean()``.
+
+:class:`MobiusLinear` and :class:`HypAct` are the HNN building blocks; :class:`DHGC` and
+:class:`IHGC` are DHANet's two graph convolutions (ICCV 2023); :func:`einstein_midpoint` and
+:func:`neighbour_midpoint` aggregate points and k-neighbourhoods; :class:`ExpMap0` /
+:class:`LogMap0` move features on and off the manifold (with optional clipping).
+"""
+
+from .activation import HypAct
+from .aggregation import einstein_midpoint, neighbour_midpoint
+from .concat import beta_concat, beta_concat_scales
+from .dhgc import DHGC
+from .ihgc import IHGC
+from .linear import MobiusLinear
+from .mesh import faces_to_neighbours
+from .projection import ExpMap0, LogMap0, clip_features
+
+__all__ = [
+    "DHGC",
+    "IHGC",
+    "ExpMap0",
+    "HypAct",
+    "LogMap0",
+    "MobiusLinear",
+    "beta_concat",
+    "beta_concat_scales",
+    "clip_features",
+    "einstein_midpoint",
+    "faces_to_neighbours",
+    "neighbour_midpoint",
+]

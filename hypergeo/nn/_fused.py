@@ -1,0 +1,183 @@
+"""Fused Poincaré-ball kernels for the layers' hot paths (same maths as the manifold methods).
+
+Each equals a composition of :class:`~hypergeo.PoincareBall` methods (tested against it in
+float64) but runs on per-row scalars instead of chaining full-size elementwise passes, which
+is what keeps the hyperbolic layers within a small factor of their Euclidean versions.
+``c`` is a tensor of the inputs' dtype and device (``> 0``, already validated).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import torch
+from torch import Tensor
+
+from ..graph import knn_gather
+
+
+def _tiny(dtype: torch.dtype) -> float:
+    return math.sqrt(torch.finfo(dtype).tiny)
+
+
+def exp0_add_log0(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
+    r"""``log_0(exp_0(u) (+) b)`` from per-row scalars and three full-size passes.
+
+    With ``s = sqrt(c)``, ``t = min(tanh(s|u|), 1 - eps)`` (the projection of ``exp_0``),
+    ``y = t u / (s|u|)``, ``L_y = 1 - t^2 = sech^2(s|u|)``, ``L_b = 1 - c|b|^2`` and
+    ``w = y + b``: ``z = y (+) b = (L_y w + c|w|^2 y) / den``, ``den = L_y L_b + c|w|^2`` (the
+    cancellation-free form of Möbius addition, a sum of non-negative terms even for
+    ``y ~ -b`` near the boundary); then ``log_0`` of the projected ``z`` is
+    ``artanh(s|z|) z / (s|z|)`` with the ``artanh`` taken from the exact conformal term
+    ``1 - c|z|^2 = L_y L_b / den``, so points within rounding of the boundary keep their
+    accuracy. ``u: (..., D)``, ``b: (D,)`` ``-> (..., D)``.
+    """
+    eps = torch.finfo(u.dtype).eps
+    tiny = _tiny(u.dtype)
+    floor = eps * (2 - eps)  # L at the projection radius 1 - eps
+    s = c.sqrt()
+    su = (s * torch.linalg.vector_norm(u, dim=-1, keepdim=True)).clamp_min(tiny)
+    t = torch.tanh(su).clamp(max=1.0 - eps)
+    e = torch.exp(-2 * su)  # 1 - tanh^2 = sech^2 = 4e / (1 + e)^2, no overflow
+    Ly = torch.maximum(4 * e / (1 + e).square(), torch.full_like(su, floor))
+    alpha = t / su  # y = alpha u
+    sb = s * torch.linalg.vector_norm(b)
+    Lb = (1 - sb).clamp_min(eps / 2) * (1 + sb)  # 1 - c|b|^2
+    w = torch.addcmul(b, alpha, u)  # y + b
+    w2 = (w * w).sum(dim=-1, keepdim=True)
+    den = (Ly * Lb + c * w2).clamp_min(torch.finfo(u.dtype).tiny)
+    Pw, Pu = Ly / den, c * w2 * alpha / den  # z = Pw w + Pu u
+    # |z|^2 from the scalars (a small |z| from cancellation only enters artanh(r)/r ~ 1 + r^2/3,
+    # so its relative error does not matter)
+    u2 = su * su / c
+    wu = alpha * u2 + (u @ b).unsqueeze(-1)  # <w, u>
+    z2 = (Pw * Pw * w2 + 2 * Pw * Pu * wu + Pu * Pu * u2).clamp_min(0.0)
+    sz = (s * z2.sqrt()).clamp_min(tiny)
+    # artanh(s|z|) = log1p(s|z|) - log(L_z) / 2, L_z = L_y L_b / den exactly
+    r = sz.clamp(max=1.0 - eps)
+    Lz = (Ly * Lb / den).clamp_min(floor)
+    f = (torch.log1p(r) - 0.5 * torch.log(Lz)) / sz
+    return torch.addcmul((Pw * f) * w, Pu * f, u)
+
+
+def neighbour_sum(values: Tensor, idx: Tensor, weights: Tensor | None) -> Tensor:
+    r"""``out[..., i, :] = sum_j w_ij values[..., idx[..., i, j], :]`` as one sparse product.
+
+    ``values: (..., M, F)``, ``idx: (..., N, k)`` (batch axes broadcast), ``weights``
+    broadcastable to ``idx`` or ``None`` ``-> (..., N, F)``. The neighbourhood matrix is a
+    CSR matrix with ``k`` entries per row, so neither the forward nor the backward
+    materialises the ``(..., N, k, F)`` neighbour tensor (2-3x faster than gather + sum on
+    CPU). Differentiable in ``values``. Other devices, half precision and weights that
+    require grad use gather + sum.
+    """
+    M, F = values.shape[-2:]
+    N, k = idx.shape[-2:]
+    if idx.numel() and (bool((idx < 0).any()) or bool((idx >= M).any())):
+        raise ValueError(
+            f"idx must lie in [0, M) = [0, {M}) for points of shape {tuple(values.shape)}, got "
+            f"values in [{int(idx.min())}, {int(idx.max())}]"
+        )
+    sparse_ok = (
+        values.device.type == "cpu"
+        and values.dtype in (torch.float32, torch.float64)
+        and not (weights is not None and weights.requires_grad)
+    )
+    if not sparse_ok:
+        g = knn_gather(values, idx)
+        return g.sum(dim=-2) if weights is None else (weights.unsqueeze(-1) * g).sum(dim=-2)
+    batch = torch.broadcast_shapes(values.shape[:-2], idx.shape[:-2])
+    nb = math.prod(batch)
+    idx_b = idx.to(torch.int64).expand(*batch, N, k).reshape(nb, N * k)
+    cols = (idx_b + torch.arange(nb, device=idx.device).unsqueeze(1) * M).reshape(-1)
+    crow = torch.arange(0, nb * N * k + 1, k, device=idx.device)
+    if weights is None:
+        vals = torch.ones(nb * N * k, dtype=values.dtype, device=values.device)
+    else:
+        vals = weights.to(values.dtype).expand(*batch, N, k).reshape(-1)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*[Ss]parse CSR.*", category=UserWarning)
+        # indices validated above; rows may hold unsorted or repeated columns (summed), which
+        # the CPU kernel accepts, hence the CPU-only path
+        A = torch.sparse_csr_tensor(crow, cols, vals, (nb * N, nb * M), check_invariants=False)
+        out = A @ values.expand(*batch, M, F).reshape(nb * M, F)
+    return out.view(*batch, N, F)
+
+
+def fast_midpoint_plan(dtype: torch.dtype) -> tuple[torch.dtype, float]:
+    """The working dtype and largest ``s|x|`` of the one-gather midpoint for ``dtype`` inputs.
+
+    The shortcut ``sum a_j |x_j - xbar|^2 = sum a_j |x_j|^2 - A |xbar|^2`` loses about
+    ``4 eps_work / L^2`` (relative, in the denominator) for points with conformal term
+    ``L = 1 - c|x|^2``. Half-precision and float32 inputs are summed in float64 and need
+    ``<= eps`` of the input (``s|x| <= 0.99996`` in float32); float64 inputs need
+    ``<= 1e-12`` (``s|x| <= 0.985``). Beyond, the exact edge-by-edge spread is used.
+    """
+    if dtype == torch.float64:
+        work, target = torch.float64, 1e-12
+    else:
+        work, target = torch.float64, torch.finfo(dtype).eps
+    L_min = math.sqrt(4 * torch.finfo(work).eps / target)
+    return work, math.sqrt(1.0 - L_min)
+
+
+def neighbour_midpoint_ball(x: Tensor, idx: Tensor, weights: Tensor | None, c: Tensor) -> Tensor:
+    r"""Einstein midpoint of every k-neighbourhood, ``x: (B, M, D)``, ``idx: (B, N, k)``.
+
+    The cancellation-free form of :func:`hypergeo.poincare.einstein_midpoint`: with
+    ``a_j = w_j / L_j``, ``A = sum a_j``, ``W = sum w_j``, ``S = sum a_j x_j``,
+    ``xbar = S / A``: ``m = 2 S / (sum a_j (1 + c|x_j|^2) + sqrt(W^2 + 4 c A sum a_j
+    |x_j - xbar|^2))``, projected. All per-point factors are computed once per point. When
+    every point has ``s|x|`` within :func:`fast_midpoint_plan`'s radius, the neighbourhood
+    sums are one sparse product (:func:`neighbour_sum`) of ``[x/L, 1/L, (1 + c|x|^2)/L,
+    |x|^2/L]`` in float64 and the spread is ``sum a|x|^2 - A|xbar|^2``;
+    otherwise the spread is summed edge by edge in the input dtype.
+    ``weights: (B, N, k)`` or ``None`` ``-> (B, N, D)``.
+    """
+    work, r_fast = fast_midpoint_plan(x.dtype)
+    s = c.sqrt()
+    r = s * torch.linalg.vector_norm(x, dim=-1, keepdim=True)
+    if r.numel() == 0 or bool(r.max() <= r_fast):
+        xw, cw, rw = x.to(work), c.to(work), r.to(work)
+        ww = None if weights is None else weights.to(work)
+        invL = 1.0 / ((1.0 - rw) * (1.0 + rw))
+        per_point = torch.cat([invL * xw, invL, invL * (1 + rw * rw), invL * (rw * rw) / cw], -1)
+        sums = neighbour_sum(per_point, idx, ww)  # (B, N, D + 3)
+        D = x.shape[-1]
+        S, A = sums[..., :D], sums[..., D : D + 1]
+        Dsum, S2 = sums[..., D + 1 : D + 2], sums[..., D + 2 :]
+        spread = (S2 - (S * S).sum(dim=-1, keepdim=True) / A.clamp_min(1e-300)).clamp_min(0.0)
+        m = _midpoint_from_sums(S, A, Dsum, spread, ww, idx.shape[-1], cw).to(x.dtype)
+    else:
+        m = _midpoint_exact(x, r, idx, weights, c)
+    eps = torch.finfo(x.dtype).eps
+    rm = (s * torch.linalg.vector_norm(m, dim=-1, keepdim=True)).clamp_min(_tiny(x.dtype))
+    return m * torch.where(rm > 1.0 - eps, (1.0 - eps) / rm, torch.ones_like(rm))
+
+
+def _midpoint_from_sums(
+    S: Tensor, A: Tensor, Dsum: Tensor, spread: Tensor, w: Tensor | None, k: int, c: Tensor
+) -> Tensor:
+    """``2 S / (D + sqrt(W^2 + 4 c A spread))`` with ``W = sum w`` (``k`` unweighted)."""
+    tiny = torch.finfo(S.dtype).tiny
+    W = float(k) if w is None else w.sum(dim=-1, keepdim=True)
+    A = torch.where(A.abs() < tiny, torch.full_like(A, tiny), A)
+    Q = (W * W + 4 * c * A * spread).clamp_min(tiny)
+    return 2 * S / (Dsum + torch.sqrt(Q))
+
+
+def _midpoint_exact(x: Tensor, r: Tensor, idx: Tensor, w: Tensor | None, c: Tensor) -> Tensor:
+    """The edge-by-edge spread, for neighbourhoods within rounding of the boundary."""
+    eps = torch.finfo(x.dtype).eps
+    D = x.shape[-1]
+    invL = 1.0 / ((1.0 - r).clamp_min(eps / 2) * (1.0 + r))
+    g = knn_gather(torch.cat([x, invL, invL * (1 + r * r)], dim=-1), idx)  # (B, N, k, D + 2)
+    xg, a, d = g[..., :D], g[..., D], g[..., D + 1]
+    if w is not None:
+        a, d = a * w, d * w
+    A = a.sum(dim=-1, keepdim=True)
+    tiny = torch.finfo(x.dtype).tiny
+    S = (a.unsqueeze(-1) * xg).sum(dim=-2)  # (B, N, D)
+    diff = xg - (S / torch.where(A.abs() < tiny, torch.full_like(A, tiny), A)).unsqueeze(-2)
+    spread = (a * (diff * diff).sum(dim=-1)).sum(dim=-1, keepdim=True)
+    return _midpoint_from_sums(S, A, d.sum(dim=-1, keepdim=True), spread, w, idx.shape[-1], c)

@@ -1,0 +1,58 @@
+"""``HypAct``: a Euclidean non-linearity applied in the tangent space at the origin."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+from torch import Tensor, nn
+
+from ..manifolds import Manifold
+from ._checks import check_manifold
+
+__all__ = ["HypAct"]
+
+
+class HypAct(nn.Module):
+    r"""Hyperbolic activation (Chami et al., *Hyperbolic Graph Convolutional Networks*, 2019).
+
+    .. math::
+        \sigma^{B}(x) = \exp_0^{c_\text{out}}\big(\sigma(\log_0^{c_\text{in}} x)\big),
+
+    which also moves points between balls of different curvature (``-c_in -> -c_out``), so
+    stacked layers can each learn their own. Under ``Euclidean()`` it is ``act`` itself.
+
+    Args:
+        act: the Euclidean non-linearity (a module or a callable), e.g. ``nn.ReLU()``.
+        manifold_in: manifold of the input points.
+        manifold_out: manifold of the output points. Default: ``manifold_in``.
+
+    Shapes:
+        ``x: (..., D) -> (..., D)``.
+    """
+
+    def __init__(
+        self,
+        act: nn.Module | Callable[[Tensor], Tensor],
+        manifold_in: Manifold,
+        manifold_out: Manifold | None = None,
+    ) -> None:
+        super().__init__()
+        if not callable(act):
+            raise ValueError(f"act must be a module or a callable, got {type(act).__name__}")
+        self.act = act
+        self.manifold_in = check_manifold(manifold_in, "manifold_in")
+        self.manifold_out = (
+            self.manifold_in
+            if manifold_out is None
+            else check_manifold(manifold_out, "manifold_out")
+        )
+
+    def forward(self, x: Tensor) -> Tensor:
+        """``exp_0^out(act(log_0^in(x)))``."""
+        return self.manifold_out.expmap0(self.act(self.manifold_in.logmap0(x)))
+
+    def __repr__(self) -> str:
+        out = (
+            "" if self.manifold_out is self.manifold_in else f", manifold_out={self.manifold_out!r}"
+        )
+        return f"{type(self).__name__}({self.act!r}, manifold_in={self.manifold_in!r}{out})"

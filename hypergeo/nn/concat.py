@@ -1,0 +1,52 @@
+"""Concatenation of points in hyperbolic space: the Poincaré beta-concatenation."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from torch import Tensor
+
+from ..manifolds import Manifold
+from ._checks import check_manifold
+
+__all__ = ["beta_concat", "beta_concat_scales"]
+
+
+def _log_beta_half(n: int) -> float:
+    """``log B(n/2, 1/2)``."""
+    return math.lgamma(n / 2) + math.lgamma(0.5) - math.lgamma((n + 1) / 2)
+
+
+def beta_concat_scales(dims: Sequence[int]) -> list[float]:
+    r"""The factors ``B(n/2, 1/2) / B(n_i/2, 1/2)`` of the beta-concatenation, ``n = sum n_i``.
+
+    They make the concatenated tangent vector's expected norm match that of a single
+    ``n``-dimensional input (Shimizu et al., *Hyperbolic Neural Networks++*, ICLR 2021).
+    """
+    n = sum(dims)
+    return [math.exp(_log_beta_half(n) - _log_beta_half(d)) for d in dims]
+
+
+def beta_concat(xs: Sequence[Tensor], *, manifold: Manifold) -> Tensor:
+    r"""Poincaré beta-concatenation ``exp_0(Cat(r_1 log_0 x_1, ..., r_m log_0 x_m))``.
+
+    With ``r_i = B(n/2, 1/2) / B(n_i/2, 1/2)`` (:func:`beta_concat_scales`), HNN++ (Shimizu
+    et al., ICLR 2021). Under ``Euclidean()`` it is the plain concatenation ``Cat(x_i)``.
+
+    Shapes:
+        ``x_i: (..., n_i)`` points (broadcasting leading axes) ``-> (..., sum n_i)``.
+    """
+    check_manifold(manifold)
+    if len(xs) == 0:
+        raise ValueError("xs must hold at least one tensor, got an empty sequence")
+    shape = torch.broadcast_shapes(*(x.shape[:-1] for x in xs))
+    if manifold.is_flat:
+        return torch.cat([x.expand(*shape, x.shape[-1]) for x in xs], dim=-1)
+    scales = beta_concat_scales([x.shape[-1] for x in xs])
+    parts = [
+        (r * manifold.logmap0(x)).expand(*shape, x.shape[-1])
+        for r, x in zip(scales, xs, strict=True)
+    ]
+    return manifold.expmap0(torch.cat(parts, dim=-1))

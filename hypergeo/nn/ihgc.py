@@ -1,0 +1,170 @@
+"""``IHGC``: image-attention hyperbolic graph convolution (DHANet, ICCV 2023)."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+from ..graph import knn, knn_gather
+from ..manifolds import Manifold, PoincareBall
+from ._checks import check_feature_map, check_features, check_manifold, check_positive_int
+from ._fused import exp0_add_log0
+from .concat import beta_concat_scales
+from .linear import MobiusLinear
+from .projection import ExpMap0
+
+__all__ = ["IHGC"]
+
+
+def _pixels(fmap: Tensor) -> Tensor:
+    """``(B, C, H, W) -> (B, H*W, C)``: one feature vector per pixel."""
+    return fmap.flatten(2).transpose(1, 2)
+
+
+class IHGC(nn.Module):
+    r"""Image-attention hyperbolic graph convolution (Leng et al., ICCV 2023, Sec.
+    "Image-attention hyperbolic graph convolution").
+
+    Image features are mapped into the mesh's ball, four geodesic k-neighbourhoods of every
+    vertex are gathered there, and an attention over them gives one Euclidean feature per
+    vertex:
+
+    .. math::
+        s = \exp_0(A_s F_{sh}),\ q = \exp_0(A_h F_{dh}),\ o = \exp_0(A_o F_{do}), \\
+        f_1 = \operatorname{kNN}_k(x_i; x),\ f_2 = \operatorname{kNN}_k(x_i; s),\
+        Q = \operatorname{kNN}_k(x_i; q),\ K = \operatorname{kNN}_k(x_i; o), \\
+        V = \operatorname{M\ddot obius}(\operatorname{Cat}_\beta(f_1, f_2)), \quad
+        F_i = \frac1k \mathbf 1^\top \operatorname{softmax}\Big(
+            \frac{\log_0 Q \, (\log_0 K)^\top}{\sqrt{d}}\Big) \log_0 V,
+
+    all neighbourhoods are searched with the vertex features ``x_i`` as queries in the one
+    common ball (dimension ``d = mesh_dim``, the layer's curvature); the ``j``-th entries of
+    ``f_1``, ``f_2``, ``K`` and ``V`` are the ``j``-th nearest of their sets (pairing by
+    rank); ``Cat_beta`` is the Poincaré beta-concatenation (HNN++); the softmax runs over the
+    keys and the ``k`` attention rows are averaged (docs/layers.md gives the reasons). With
+    ``manifold=Euclidean()``: L2 neighbourhoods, plain concatenation, ``V = W Cat(f1, f2) + b``.
+
+    Args:
+        mesh_dim: dimension of the mesh points (and of the common space, ``d``).
+        shallow_dim: channels of the shallow hand feature map (paper: 32).
+        deep_hand_dim: channels of the deep hand feature map (paper: 64).
+        deep_obj_dim: channels of the deep object feature map (paper: 64).
+        out_dim: dimension of the output features (paper: 32).
+        k: neighbours per vertex in each of the four neighbourhoods.
+        manifold: ``PoincareBall(...)`` or ``Euclidean()``; the mesh points lie on it.
+        bias: Möbius bias of the value transform. Default ``True``.
+        clip_r: feature clipping radius before ``exp_0`` of the image features (``None``,
+            the default, disables it).
+
+    Shapes:
+        ``mesh: (B, N, mesh_dim)`` points; ``shallow: (B, shallow_dim, Hs, Ws)``,
+        ``deep_hand: (B, deep_hand_dim, Hh, Wh)``, ``deep_obj: (B, deep_obj_dim, Ho, Wo)``
+        Euclidean feature maps with at least ``k`` pixels each ``-> (B, N, out_dim)``
+        Euclidean features.
+    """
+
+    def __init__(
+        self,
+        mesh_dim: int,
+        shallow_dim: int,
+        deep_hand_dim: int,
+        deep_obj_dim: int,
+        out_dim: int,
+        k: int,
+        manifold: Manifold,
+        bias: bool = True,
+        clip_r: float | None = None,
+    ) -> None:
+        super().__init__()
+        self.mesh_dim = check_positive_int(mesh_dim, "mesh_dim")
+        self.shallow_dim = check_positive_int(shallow_dim, "shallow_dim")
+        self.deep_hand_dim = check_positive_int(deep_hand_dim, "deep_hand_dim")
+        self.deep_obj_dim = check_positive_int(deep_obj_dim, "deep_obj_dim")
+        self.out_dim = check_positive_int(out_dim, "out_dim")
+        self.k = check_positive_int(k, "k")
+        self.manifold = check_manifold(manifold)
+        self.proj_shallow = nn.Linear(shallow_dim, mesh_dim)
+        self.proj_hand = nn.Linear(deep_hand_dim, mesh_dim)
+        self.proj_obj = nn.Linear(deep_obj_dim, mesh_dim)
+        self.to_ball = ExpMap0(self.manifold, clip_r)
+        self.value = MobiusLinear(2 * mesh_dim, out_dim, self.manifold, bias=bias)
+        scales = [1.0, 1.0] if self.manifold.is_flat else beta_concat_scales([mesh_dim] * 2)
+        self.cat_scale = scales[0]  # equal halves: one factor for both
+
+    def reset_parameters(self) -> None:
+        """Re-initialise the image projections and the value transform."""
+        for m in (self.proj_shallow, self.proj_hand, self.proj_obj, self.value):
+            m.reset_parameters()
+
+    def project_image(self, fmap: Tensor, proj: nn.Linear) -> Tensor:
+        """Pixel features ``(B, C, H, W)`` to points ``(B, H*W, mesh_dim)`` in the common ball."""
+        return self.to_ball(proj(_pixels(fmap)))
+
+    def _knn(self, queries: Tensor, points: Tensor, name: str) -> Tensor:
+        if self.k > points.shape[-2]:
+            raise ValueError(
+                f"k must be <= the number of {name} points ({points.shape[-2]}), got k={self.k}"
+            )
+        with torch.no_grad():
+            return knn(queries.detach(), self.k, points.detach(), manifold=self.manifold).idx
+
+    def forward(self, mesh: Tensor, shallow: Tensor, deep_hand: Tensor, deep_obj: Tensor) -> Tensor:
+        """Attend from each vertex over its mesh / image neighbourhoods; ``-> (B, N, out_dim)``."""
+        check_features(mesh, "mesh", self.mesh_dim, min_ndim=3)
+        if mesh.dim() != 3:
+            raise ValueError(
+                f"mesh must have shape (B, N, {self.mesh_dim}), got {tuple(mesh.shape)}"
+            )
+        check_feature_map(shallow, "shallow", self.shallow_dim)
+        check_feature_map(deep_hand, "deep_hand", self.deep_hand_dim)
+        check_feature_map(deep_obj, "deep_obj", self.deep_obj_dim)
+        B = mesh.shape[0]
+        for name, t in (("shallow", shallow), ("deep_hand", deep_hand), ("deep_obj", deep_obj)):
+            if t.shape[0] != B:
+                raise ValueError(
+                    f"{name} must have the batch size B = {B} of mesh, got shape {tuple(t.shape)}"
+                )
+        if self.k > mesh.shape[1]:
+            raise ValueError(
+                f"k must be <= the number of mesh vertices {mesh.shape[1]}, got {self.k}"
+            )
+        M = self.manifold
+        s = self.project_image(shallow, self.proj_shallow)
+        q = self.project_image(deep_hand, self.proj_hand)
+        o = self.project_image(deep_obj, self.proj_obj)
+
+        idx_f1 = self._knn(mesh, mesh, "mesh")
+        idx_f2 = self._knn(mesh, s, "shallow")
+        idx_q = self._knn(mesh, q, "deep_hand")
+        idx_k = self._knn(mesh, o, "deep_obj")
+
+        # V = W (x) Cat_beta(f1, f2) (+) b = exp_0(r (W1 log f1 + W2 log f2)) (+) b: the two
+        # halves of W act per point before the gather (identical, and k times cheaper).
+        W1, W2 = self.value.weight.split(self.mesh_dim, dim=1)
+        u1 = knn_gather(M.logmap0(mesh) @ W1.T, idx_f1)
+        u2 = knn_gather(M.logmap0(s) @ W2.T, idx_f2)
+        u = self.cat_scale * (u1 + u2)
+        bias = self.value.bias
+        if isinstance(M, PoincareBall):  # log_0(exp_0(u) (+) b), fused on per-row scalars
+            b = torch.zeros_like(u[0, 0, 0]) if bias is None else M.project(bias)
+            log_v = exp0_add_log0(u, b, M._curv(u))
+        else:
+            log_v = M.logmap0(M.expmap0(u) if bias is None else M.mobius_add(M.expmap0(u), bias))
+        # log_v: (B, N, k, out_dim)
+
+        log_q = knn_gather(M.logmap0(q), idx_q)  # (B, N, k, d)
+        log_k = knn_gather(M.logmap0(o), idx_k)
+        scores = log_q @ log_k.transpose(-1, -2) / math.sqrt(self.mesh_dim)  # (B, N, k, k)
+        attn = torch.softmax(scores, dim=-1)
+        # mean over the k attention rows of (attn @ log_v) == (column mean of attn) @ log_v
+        weights = attn.mean(dim=-2, keepdim=True)  # (B, N, 1, k)
+        return (weights @ log_v).squeeze(-2)
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(mesh={self.mesh_dim}, shallow={self.shallow_dim}, "
+            f"deep_hand={self.deep_hand_dim}, deep_obj={self.deep_obj_dim}, out={self.out_dim}, "
+            f"k={self.k}, manifold={self.manifold!r}, clip_r={self.to_ball.clip_r})"
+        )

@@ -1,0 +1,13 @@
+"""Riemannian optimisers and manifold-aware parameters (``hypergeo.optim``).
+
+:class:`ManifoldParameter` tags a tensor with its manifold; :class:`RiemannianAdam` and
+:class:`RiemannianSGD` step it along the manifold and treat every other parameter exactly as
+``torch.optim.Adam`` / ``torch.optim.SGD`` do, so one optimiser trains a whole hyperbolic
+network (the paper's recipe: Riemannian Adam, lr 1e-4).
+"""
+
+from .parameter import ManifoldParameter
+from .radam import RiemannianAdam
+from .rsgd import RiemannianSGD
+
+__all__ = ["ManifoldParameter", "RiemannianAdam", "RiemannianSGD"]

@@ -1,0 +1,44 @@
+"""Helpers of the layer tests (imported by name: pytest puts this folder on sys.path)."""
+
+from __future__ import annotations
+
+import torch
+
+import hypergeo
+
+
+def make_manifold(kind: str) -> hypergeo.Manifold:
+    """``"ball"``: c = 0.7; ``"learnable"``: learnable c = 1.3; ``"flat"``: Euclidean."""
+    if kind == "ball":
+        return hypergeo.PoincareBall(c=0.7)
+    if kind == "learnable":
+        return hypergeo.PoincareBall(c=1.3, learnable=True)
+    return hypergeo.Euclidean()
+
+
+def random_points(
+    manifold: hypergeo.Manifold,
+    *shape: int,
+    scale: float = 0.5,
+    seed: int = 0,
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    g = torch.Generator().manual_seed(seed)
+    v = torch.randn(*shape, generator=g, dtype=dtype) * scale
+    with torch.no_grad():
+        return manifold.to(dtype).expmap0(v)
+
+
+def inside(manifold: hypergeo.Manifold, x: torch.Tensor) -> bool:
+    if manifold.is_flat:
+        return bool(torch.isfinite(x).all())
+    c = manifold.c.detach().to(x.dtype)
+    return bool(torch.isfinite(x).all()) and bool((c.sqrt() * x.norm(dim=-1) < 1).all())
+
+
+def assert_grads(module: torch.nn.Module) -> None:
+    """Every parameter has a finite gradient that is not identically zero."""
+    for name, p in module.named_parameters():
+        assert p.grad is not None, f"{name} has no gradient"
+        assert torch.isfinite(p.grad).all(), f"{name} has a non-finite gradient"
+        assert p.grad.abs().max() > 0, f"{name} has an all-zero gradient"
