@@ -76,13 +76,13 @@ def neighbour_dist(
 ) -> Tensor:
     """Exact ``d(x_i, y_idx[i, j])``: ``x: (B, N, D)``, ``y: (B, M, D)``, ``idx: (B, N, k)``
     -> ``(B, N, k)``, from ``dn = |x_i - y_idx[i, j]|`` (direct differences, given by the
-    search) or, when ``x``, ``y`` or ``c`` is tracked by autograd, recomputed differentiably.
+    search) or, when ``x`` or ``y`` is tracked by autograd, recomputed differentiably.
 
     The ``asinh`` kernel of :mod:`hypergeo.poincare` on ``|x - y|`` (zero gradient at
     coincident points), with the conformal terms of :func:`~hypergeo.graph.search.conformal`.
     """
-    tracked = x.requires_grad or y.requires_grad or (c is not None and c.requires_grad)
-    if dn is None or (torch.is_grad_enabled() and tracked):
+    # |x - y| does not depend on c: a learnable curvature alone keeps the search's values
+    if dn is None or (torch.is_grad_enabled() and (x.requires_grad or y.requires_grad)):
         dn = P._norm(x.unsqueeze(-2) - _gather_flat(y, idx)).squeeze(-1)
     if c is None:
         return dn
@@ -120,7 +120,7 @@ def knn(
         manifold: a ``PoincareBall`` or ``Euclidean`` instance.
         exclude_self: never return ``j == i`` for query ``i`` (masked by index, so duplicates
             of the query at other indices are still found). Meant for ``y = x``.
-        chunk_size: query rows per block of the search (default: a block of about ``2^23``
+        chunk_size: query rows per block of the search (default: a block of about ``2^21``
             scores); only memory and speed depend on it, never the result.
 
     Returns:

@@ -113,7 +113,7 @@ def search(
     invalid ones). The neighbours of a row are in no particular order. Requires
     ``k <= M - exclude_self``. Memory per block: ``O(rows * M)`` scores (``BLOCK_ELEMS``).
     """
-    B, N, D = x.shape
+    B, N, _ = x.shape
     M = y.shape[1]
     invalid = None if y_valid is None else ~y_valid
     ops = Operands(x, y, c, exclude_self, invalid)

@@ -408,3 +408,18 @@ def test_peak_memory_is_bounded_by_the_block() -> None:
     )
     grown = int(out.stdout.strip().splitlines()[-1])
     assert grown < 128 * 2**20, f"peak RSS grew by {grown / 2**20:.0f} MiB"
+
+
+@pytest.mark.parametrize("c", [0.5, 1.0, 2.0])
+def test_distances_agree_with_geoopt(c: float) -> None:
+    """An independent implementation: geoopt's Möbius-based distance, in float64 (on interior
+    points: geoopt clips ``|(-x) (+) y|`` at ``1 - 1e-5`` of the radius in float64)."""
+    geoopt = pytest.importorskip("geoopt")
+    gen = torch.Generator().manual_seed(31)
+    x = O.in_ball(gen, (2, 60, 4), c, 0.0, 0.6)
+    res = knn(x, 6, manifold=PoincareBall(c), exclude_self=True)
+    nb = hypergeo.knn_gather(x, res.idx)
+    ref = geoopt.PoincareBall(c=c).double().dist(x.unsqueeze(-2), nb)  # its c in float64
+    # geoopt's Möbius form cancels for close pairs (1e-8 relative here, hypergeo 4e-16 against
+    # the oracle), hence the looser tolerance of this cross-check
+    torch.testing.assert_close(res.dist, ref, rtol=1e-6, atol=1e-9)
