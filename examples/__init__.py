@@ -1,0 +1,1 @@
+"""Examples built on hypergeo's public API."""

@@ -1,0 +1,1 @@
+"""DHANet example: hand-object reconstruction with hyperbolic graph layers."""

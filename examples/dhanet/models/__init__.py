@@ -1,0 +1,26 @@
+"""DHANet's networks: ResNet-18 encoders, MANO/AtlasNet decoders, heads, the refiners."""
+
+from .atlasnet import AtlasNetDecoder
+from .dhanet import VARIANT_LABELS, VARIANTS, DHANet, DHANetConfig, DHANetOutput
+from .encoder import EncoderFeatures, ImageEncoder
+from .heads import HandHead, HandParams, VectorHead
+from .refine import OffsetDecoder
+from .resnet import ResNet18, ResNetFeatures, load_pretrained
+
+__all__ = [
+    "VARIANTS",
+    "VARIANT_LABELS",
+    "AtlasNetDecoder",
+    "DHANet",
+    "DHANetConfig",
+    "DHANetOutput",
+    "EncoderFeatures",
+    "HandHead",
+    "HandParams",
+    "ImageEncoder",
+    "OffsetDecoder",
+    "ResNet18",
+    "ResNetFeatures",
+    "VectorHead",
+    "load_pretrained",
+]

@@ -1,0 +1,232 @@
+"""DHANet's networks: torchvision-compatible ResNet-18, decoders, heads, every variant."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import torch
+
+from examples.dhanet.models import (
+    VARIANTS,
+    AtlasNetDecoder,
+    DHANet,
+    DHANetConfig,
+    HandHead,
+    ImageEncoder,
+    ResNet18,
+    VectorHead,
+    load_pretrained,
+)
+
+SMALL = {"width": 8, "k": 4}
+IMAGE = 128  # deep maps 4x4, shallow 32x32
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread() -> Iterator[None]:
+    """One intra-op thread: the suite runs with ``-n 2`` on 2 shared cores, where more
+    threads per worker only oversubscribe them."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+def torchvision_resnet18_shapes() -> dict[str, tuple[int, ...]]:
+    """Key names and shapes of ``torchvision.models.resnet18().state_dict()``, written out
+    from torchvision's module tree (torchvision is not a dependency)."""
+    shapes: dict[str, tuple[int, ...]] = {}
+
+    def bn(prefix: str, c: int) -> None:
+        for name in ("weight", "bias", "running_mean", "running_var"):
+            shapes[f"{prefix}.{name}"] = (c,)
+        shapes[f"{prefix}.num_batches_tracked"] = ()
+
+    shapes["conv1.weight"] = (64, 3, 7, 7)
+    bn("bn1", 64)
+    cin = 64
+    for li, c in enumerate((64, 128, 256, 512), start=1):
+        for b in range(2):
+            p = f"layer{li}.{b}"
+            shapes[f"{p}.conv1.weight"] = (c, cin if b == 0 else c, 3, 3)
+            bn(f"{p}.bn1", c)
+            shapes[f"{p}.conv2.weight"] = (c, c, 3, 3)
+            bn(f"{p}.bn2", c)
+            if b == 0 and li > 1:
+                shapes[f"{p}.downsample.0.weight"] = (c, cin, 1, 1)
+                bn(f"{p}.downsample.1", c)
+        cin = c
+    shapes["fc.weight"] = (1000, 512)
+    shapes["fc.bias"] = (1000,)
+    return shapes
+
+
+def fake_torchvision_file(path: Path, drop: str | None = None, extra: str | None = None) -> dict:
+    gen = torch.Generator().manual_seed(0)
+    state = {}
+    for k, s in torchvision_resnet18_shapes().items():
+        if k.endswith("num_batches_tracked"):
+            state[k] = torch.tensor(7)
+        else:
+            state[k] = torch.randn(s, generator=gen)
+    if drop:
+        del state[drop]
+    if extra:
+        state[extra] = torch.zeros(3)
+    torch.save(state, path)
+    return state
+
+
+class TestResNet18:
+    def test_state_dict_matches_torchvision(self) -> None:
+        sd = ResNet18().state_dict()
+        expected = torchvision_resnet18_shapes()
+        assert list(sd) == list(expected)
+        assert {k: tuple(v.shape) for k, v in sd.items()} == expected
+        assert sum(p.numel() for p in ResNet18().parameters()) == 11_689_512
+
+    def test_torchvision_weights_load_by_name(self, tmp_path: Path) -> None:
+        path = tmp_path / "resnet18-imagenet.pth"
+        state = fake_torchvision_file(path)
+        model = ResNet18()
+        load_pretrained(model, path)
+        for k, v in model.state_dict().items():
+            assert torch.equal(v, state[k]), k
+
+    def test_wrapped_and_prefixed_state_dict(self, tmp_path: Path) -> None:
+        state = fake_torchvision_file(tmp_path / "a.pth")
+        torch.save({"state_dict": {"module." + k: v for k, v in state.items()}}, tmp_path / "b")
+        model = ResNet18()
+        load_pretrained(model, tmp_path / "b")
+        assert torch.equal(model.conv1.weight, state["conv1.weight"])
+
+    def test_missing_and_unexpected_keys_are_named(self, tmp_path: Path) -> None:
+        fake_torchvision_file(tmp_path / "m.pth", drop="layer3.1.bn2.bias")
+        with pytest.raises(ValueError, match=r"missing keys \['layer3.1.bn2.bias'\]"):
+            load_pretrained(ResNet18(), tmp_path / "m.pth")
+        fake_torchvision_file(tmp_path / "u.pth", extra="head.weight")
+        with pytest.raises(ValueError, match=r"unexpected keys \['head.weight'\]"):
+            load_pretrained(ResNet18(), tmp_path / "u.pth")
+        model = ResNet18()
+        load_pretrained(model, tmp_path / "u.pth", strict=False)  # extra key ignored
+
+    def test_wrong_width_and_bad_files(self, tmp_path: Path) -> None:
+        fake_torchvision_file(tmp_path / "w.pth")
+        with pytest.raises(ValueError, match="shape mismatch"):
+            load_pretrained(ResNet18(width=16), tmp_path / "w.pth")
+        (tmp_path / "junk.pth").write_bytes(b"not a torch file")
+        with pytest.raises(ValueError, match=r"junk\.pth"):
+            load_pretrained(ResNet18(), tmp_path / "junk.pth")
+        with pytest.raises(FileNotFoundError):
+            load_pretrained(ResNet18(), tmp_path / "absent.pth")
+
+    def test_paper_feature_sizes(self) -> None:
+        """256x256 input: shallow 64x64 (layer1), deep 8x8 (layer4), projected to 32 / 64."""
+        enc = ImageEncoder(width=8).eval()
+        f = enc(torch.randn(1, 3, 256, 256))
+        assert f.shallow.shape == (1, 32, 64, 64)
+        assert f.deep.shape == (1, 64, 8, 8)
+        assert f.global_feat.shape == (1, 64)
+        assert not any(p.requires_grad for p in enc.backbone.fc.parameters())
+
+    def test_bad_input(self) -> None:
+        with pytest.raises(ValueError, match=r"x: expected an image batch"):
+            ResNet18(width=4)(torch.randn(3, 32, 32))
+        with pytest.raises(ValueError, match="width"):
+            ResNet18(width=0)
+
+
+def test_atlasnet_layer_sizes_and_range() -> None:
+    dec = AtlasNetDecoder(512)
+    sizes = [(m.in_channels, m.out_channels) for m in (dec.conv1, dec.conv2, dec.conv3, dec.conv4)]
+    assert sizes == [(515, 515), (515, 257), (257, 128), (128, 3)]
+    out = dec(torch.randn(642, 3), torch.randn(2, 512))
+    assert out.shape == (2, 642, 3)
+    assert out.abs().max() <= 200.0
+    with pytest.raises(ValueError, match="feat"):
+        dec(torch.randn(642, 3), torch.randn(2, 500))
+
+
+def test_head_sizes() -> None:
+    head = HandHead(512)
+    assert [m.out_features for m in head.mlp if isinstance(m, torch.nn.Linear)] == [1024, 256]
+    pose, betas = head(torch.randn(4, 512))
+    assert pose.shape == (4, 33) and betas.shape == (4, 10)
+    trans = VectorHead(512, 3)
+    assert (trans.fc1.out_features, trans.fc2.out_features) == (256, 3)
+    assert VectorHead(512, 1)(torch.randn(4, 512)).shape == (4, 1)
+
+
+@pytest.fixture(scope="module")
+def image() -> torch.Tensor:
+    return torch.rand(2, 3, IMAGE, IMAGE, generator=torch.Generator().manual_seed(1)) - 0.5
+
+
+@pytest.mark.parametrize("variant", sorted(VARIANTS))
+def test_variant_forward_backward(variant: str, image: torch.Tensor) -> None:
+    torch.manual_seed(0)
+    model = DHANet(DHANetConfig(variant=variant, **SMALL))
+    out = model(image)
+    assert out.hand_verts.shape == (2, 778, 3) and out.hand_joints.shape == (2, 21, 3)
+    assert out.obj_verts.shape == (2, 642, 3) and out.obj_verts_init.shape == (2, 642, 3)
+    assert out.hand_pose.shape == (2, 33) and out.hand_betas.shape == (2, 10)
+    assert out.obj_trans.shape == (2, 3) and out.obj_scale.shape == (2,)
+    assert out.refined == (variant != "baseline")
+    # the refinement starts as the identity (zero last layer): DHANet = its baseline at init
+    assert torch.equal(out.hand_verts, out.hand_verts_init)
+    assert torch.equal(out.obj_verts, out.obj_verts_init)
+    loss = out.hand_verts.square().mean() + out.obj_verts.square().mean()
+    loss = loss + out.hand_joints.abs().mean() + out.obj_scale.mean() + out.obj_trans.mean()
+    loss.backward()
+    for name, p in model.named_parameters():
+        if p.requires_grad:
+            assert p.grad is not None, name
+            assert torch.isfinite(p.grad).all(), name
+    if variant != "baseline":
+        assert model.hand_refine is not None
+        dec = model.hand_refine.decoder.net[-1]
+        assert dec.weight.grad.abs().sum() > 0  # the refinement receives a gradient
+        space = "Euclidean" if variant.endswith("eu") else "PoincareBall"
+        assert type(model.hand_refine.manifold).__name__ == space
+        assert (model.hand_refine.ihgc is not None) == ("ihgc" in variant)
+
+
+def test_refined_joints_follow_vertices(image: torch.Tensor) -> None:
+    torch.manual_seed(0)
+    model = DHANet(DHANetConfig(variant="dhgc-h", **SMALL)).eval()
+    assert model.hand_refine is not None
+    torch.nn.init.normal_(model.hand_refine.decoder.net[-1].bias, std=1.0)
+    with torch.no_grad():
+        out = model(image)
+    shift = out.hand_verts - out.hand_verts_init
+    assert shift.abs().max() > 1.0
+    # a global shift of every vertex moves every joint by the same amount (rows sum to 1)
+    assert torch.allclose(model.joint_matrix.sum(1), torch.ones(21), atol=1e-5)
+    expected = out.hand_joints_init + torch.einsum("jv,bvd->bjd", model.joint_matrix, shift)
+    assert torch.allclose(out.hand_joints, expected, atol=1e-4)
+
+
+def test_stages_freeze_the_other_branch(image: torch.Tensor) -> None:
+    model = DHANet(DHANetConfig(variant="dhgc-ihgc-h", **SMALL))
+    model.set_stage("object")
+    model.train()
+    assert not any(p.requires_grad for p in model.hand_head.parameters())
+    assert all(p.requires_grad for p in model.atlas.parameters())
+    assert not model.hand_refine.decoder.net[1].training  # frozen batch norm stays in eval
+    model.set_stage("hand")
+    assert not any(p.requires_grad for p in model.obj_encoder.parameters())
+    assert all(p.requires_grad for p in model.hand_head.parameters())
+    assert not model.atlas.bn1.training
+    with pytest.raises(ValueError, match="stage"):
+        model.set_stage("both")
+
+
+def test_config_errors() -> None:
+    with pytest.raises(ValueError, match="variant"):
+        DHANetConfig(variant="dhgc")
+    with pytest.raises(ValueError, match="curvature"):
+        DHANetConfig(curvature=-1.0)
+    with pytest.raises(ValueError, match="image"):
+        DHANet(DHANetConfig(variant="baseline", **SMALL))(torch.randn(3, 64, 64))

@@ -1,0 +1,242 @@
+"""Training: one step lowers the loss, exact resume, corrupt checkpoints, 2-process DDP."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial import ConvexHull
+from torch.utils.data import Dataset
+
+from examples.dhanet.data import collate
+from examples.dhanet.hand import HandLayer, load_bundled_hand
+from examples.dhanet.losses import dhanet_loss
+from examples.dhanet.models import DHANet, DHANetConfig
+from examples.dhanet.models.checkpoint import load_checkpoint, save_checkpoint
+from examples.dhanet.train import TrainConfig, fit, make_optimizer, schedule
+
+IMAGE = 64
+SMALL = {"width": 8, "k": 4}
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_thread() -> Iterator[None]:
+    """One intra-op thread: the suite runs with ``-n 2`` on 2 shared cores, where more
+    threads per worker only oversubscribe them."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(old)
+
+
+class TinyDataset(Dataset):
+    """Samples with the data sets' keys: a MANO hand at a random pose and a sphere-like
+    object beside it (root-relative mm), a random image; deterministic per index."""
+
+    def __init__(self, n: int, seed: int = 0, image: int = IMAGE) -> None:
+        self.n, self.seed, self.image = n, seed, image
+        self.layer = HandLayer(load_bundled_hand("right"), ncomps=30)
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        g = torch.Generator().manual_seed(self.seed * 1000 + i)
+        pose = 0.3 * torch.randn(1, 33, generator=g)
+        betas = 0.5 * torch.randn(1, 10, generator=g)
+        with torch.no_grad():
+            hand = self.layer(pose, betas)
+        rng = np.random.default_rng(self.seed * 1000 + i)
+        pts = rng.normal(size=(80, 3))
+        pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+        faces = ConvexHull(pts).simplices.astype(np.int64)
+        centre = np.array([40.0, 20.0, 10.0]) + rng.normal(scale=5.0, size=3)
+        radius = 30.0 + 10 * rng.random()
+        verts = torch.tensor(pts * radius + centre, dtype=torch.float32)
+        samples = rng.normal(size=(600, 3))
+        samples = samples / np.linalg.norm(samples, axis=1, keepdims=True) * radius + centre
+        return {
+            "image": torch.rand(3, self.image, self.image, generator=g) - 0.5,
+            "hand_verts3d": hand.verts[0],
+            "hand_joints3d": hand.joints[0],
+            "hand_joints2d": torch.zeros(21, 2),
+            "hand_betas": betas[0],
+            "hand_pose": pose[0],
+            "obj_verts3d": verts,
+            "obj_faces": torch.from_numpy(faces),
+            "obj_points3d": torch.tensor(samples, dtype=torch.float32),
+            "root_joint_cam": torch.tensor([0.0, 0.0, 500.0]),
+            "K": torch.tensor([[120.0, 0, 32], [0, 120.0, 32], [0, 0, 1]]),
+            "side": "right",
+            "sample_id": f"tiny{i:04d}",
+            "dataset": "tiny",
+            "has_hand_pose": True,
+            "has_hand_verts": True,
+            "has_hand_joints3d": True,
+            "has_obj_verts": True,
+        }
+
+
+def make_config(out: Path, variant: str = "dhgc-ihgc-h", **kw: Any) -> TrainConfig:
+    base = dict(
+        out=str(out),
+        model=DHANetConfig(variant=variant, **SMALL).as_dict(),
+        stages=[asdict(s) for s in schedule("obman", [1, 1], 1e-3)],
+        batch_size=2,
+        image_size=IMAGE,
+        seed=3,
+        progress=False,
+    )
+    base.update(kw)
+    return TrainConfig(**base)
+
+
+@pytest.mark.parametrize("variant", ["baseline", "dhgc-ihgc-h"])
+def test_one_step_lowers_the_loss(variant: str) -> None:
+    torch.manual_seed(0)
+    batch = collate([TinyDataset(4)[i] for i in range(4)])
+    model = DHANet(DHANetConfig(variant=variant, **SMALL)).train()
+    opt = make_optimizer(model, lr=1e-4)
+    before, parts = dhanet_loss(model(batch["image"]), batch)
+    assert set(parts) >= {
+        "hand_verts",
+        "hand_joints",
+        "hand_betas",
+        "hand_pose",
+        "obj_chamfer",
+        "obj_trans",
+        "obj_scale",
+    }
+    opt.zero_grad()
+    before.backward()
+    opt.step()
+    after, _ = dhanet_loss(model(batch["image"]), batch)
+    assert torch.isfinite(after) and after < before
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_resume_continues_the_same_loss_curve(tmp_path: Path) -> None:
+    """Interrupt mid-epoch (step 1 of 2), resume, and match an uninterrupted run through a
+    stage change (object -> hand branch) step for step, bit for bit."""
+    train, val = TinyDataset(4), TinyDataset(2, seed=1)
+    full = fit(make_config(tmp_path / "full"), train, val)
+    assert full["global_step"] == 4
+    fit(make_config(tmp_path / "cut", max_steps=1), train, val)
+    assert load_checkpoint(tmp_path / "cut" / "last.pt")["position"]["step_in_epoch"] == 1
+    resumed = fit(make_config(tmp_path / "cut"), train, val, resume=True)
+    assert resumed["global_step"] == 4
+    a, b = _rows(tmp_path / "full" / "log.csv"), _rows(tmp_path / "cut" / "log.csv")
+    assert [r["step"] for r in b] == ["1", "2", "3", "4"]
+    assert a == b  # every loss term of every step, as printed to 17 digits by csv
+    sa = load_checkpoint(tmp_path / "full" / "last.pt")["model"]
+    sb = load_checkpoint(tmp_path / "cut" / "last.pt")["model"]
+    for k in sa:
+        assert torch.equal(sa[k], sb[k]), k
+    assert len(resumed["history"]) == 2 and "val" in resumed["history"][-1]
+
+
+def test_corrupt_checkpoint_gives_a_clear_error(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    cfg = make_config(run, variant="baseline", max_steps=1)
+    fit(cfg, TinyDataset(4), None)
+    data = (run / "last.pt").read_bytes()
+    (run / "last.pt").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"last\.pt is corrupt or truncated"):
+        fit(make_config(run, variant="baseline"), TinyDataset(4), None, resume=True)
+    torch.save({"weights": 1}, run / "other.pt")
+    with pytest.raises(ValueError, match="not a DHANet checkpoint"):
+        load_checkpoint(run / "other.pt")
+    save_checkpoint(run / "partial.pt", {"model_config": {}})
+    with pytest.raises(ValueError, match=r"lacks the entries \['model'\]"):
+        load_checkpoint(run / "partial.pt")
+    with pytest.raises(FileNotFoundError):
+        load_checkpoint(run / "absent.pt")
+
+
+def test_resume_refuses_another_configuration(tmp_path: Path) -> None:
+    fit(make_config(tmp_path, variant="baseline", max_steps=1), TinyDataset(4), None)
+    with pytest.raises(ValueError, match="resume"):
+        fit(make_config(tmp_path, variant="dhgc-h"), TinyDataset(4), None, resume=True)
+
+
+def test_schedules_follow_the_paper() -> None:
+    obman = schedule("obman")
+    assert [(s.branch, s.epochs, s.lr) for s in obman] == [
+        ("object", 100, 1e-4),
+        ("hand", 100, 1e-4),
+    ]
+    real = schedule("real")
+    assert [(s.branch, s.epochs, s.lr) for s in real] == [
+        ("joint", 300, 1e-4),
+        ("joint", 300, 1e-5),
+    ]
+    assert [s.lr for s in schedule("real", lr=1e-3)] == pytest.approx([1e-3, 1e-4])
+    with pytest.raises(ValueError, match="epochs"):
+        schedule("obman", [1])
+
+
+DDP_SCRIPT = """
+import sys, torch, torch.distributed as dist
+sys.path.insert(0, {tests!r})
+from test_train import TinyDataset, make_config
+from examples.dhanet.train import fit, setup_distributed
+from pathlib import Path
+device = setup_distributed()
+out = Path({out!r})
+cfg = make_config(out, variant="dhgc-ihgc-h", max_steps=2,
+                  stages=[dict(branch="joint", epochs=1, lr=1e-3)], batch_size=4)
+result = fit(cfg, TinyDataset(8), None, device=device)
+rank = dist.get_rank()
+torch.save({{"world": dist.get_world_size(), "state": result["model"].state_dict()}},
+           out / f"rank{{rank}}.pt")
+dist.destroy_process_group()
+"""
+
+
+def test_torchrun_two_processes_end_with_identical_weights(tmp_path: Path) -> None:
+    script = tmp_path / "ddp_train.py"
+    script.write_text(DDP_SCRIPT.format(tests=str(Path(__file__).parent), out=str(tmp_path)))
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": "1",
+        "PYTHONPATH": str(Path(__file__).resolve().parents[2]),
+    }
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc_per_node",
+        "2",
+        str(script),
+    ]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    r0, r1 = (torch.load(tmp_path / f"rank{r}.pt") for r in (0, 1))
+    assert r0["world"] == r1["world"] == 2
+    for k, v in r0["state"].items():
+        assert torch.equal(v, r1["state"][k]), k
+    torch.manual_seed(3)  # fit seeds rank 0 with cfg.seed + 0 before building the model
+    fresh = DHANet(DHANetConfig(variant="dhgc-ihgc-h", **SMALL)).state_dict()
+    assert not torch.equal(fresh["atlas.conv1.weight"], r0["state"]["atlas.conv1.weight"])
+    assert torch.equal(
+        fresh["hand_encoder.backbone.fc.weight"], r0["state"]["hand_encoder.backbone.fc.weight"]
+    )  # frozen, untouched
+    ckpt = load_checkpoint(tmp_path / "last.pt")
+    assert ckpt["position"]["global_step"] == 2
+    assert len(ckpt["rng"]) == 2  # one RNG state per rank
+    rows = _rows(tmp_path / "log.csv")
+    assert [r["step"] for r in rows] == ["1", "2"]
