@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from collections.abc import Callable
+from typing import Any, Literal
 
 import torch
 from torch import Tensor
@@ -48,3 +49,30 @@ def move(
     fallback = v * (manifold.lambda_x(x, keepdim=True) / manifold.lambda_x(y, keepdim=True))
     finite = torch.isfinite(v_new).all(dim=-1, keepdim=True)
     return y, torch.where(finite, v_new, fallback)
+
+
+class RiemannianOptimizer(torch.optim.Optimizer):
+    """Base of the Riemannian optimisers: the ``step`` loop over parameters with gradients.
+
+    Subclasses implement ``_step_param(p, group)`` for one parameter (its manifold, if any,
+    from :func:`curved_manifold`).
+    """
+
+    @torch.no_grad()
+    def step(self, closure: Callable[[], Tensor] | None = None) -> Tensor | None:
+        """Perform one optimisation step; ``closure`` re-evaluates the loss (optional)."""
+        loss = None
+        if closure is not None:
+            with torch.enable_grad():
+                loss = closure()
+        for group in self.param_groups:
+            for p in group["params"]:
+                if p.grad is None:
+                    continue
+                if p.grad.is_sparse:
+                    raise ValueError(f"{type(self).__name__} does not support sparse gradients")
+                self._step_param(p, group)
+        return loss
+
+    def _step_param(self, p: Tensor, group: dict[str, Any]) -> None:
+        raise NotImplementedError

@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from typing import Any
 
 import torch
 from torch import Tensor
 
-from ._common import check_update, curved_manifold, move
+from ._common import RiemannianOptimizer, check_update, curved_manifold, move
 
 __all__ = ["RiemannianAdam"]
 
 
-class RiemannianAdam(torch.optim.Optimizer):
+class RiemannianAdam(RiemannianOptimizer):
     r"""Adam with Riemannian gradients on :class:`ManifoldParameter` and plain Adam elsewhere.
 
     For a parameter ``x`` on a curved manifold (rows of shape ``(..., D)``), with the
@@ -74,22 +74,6 @@ class RiemannianAdam(torch.optim.Optimizer):
             update=update,
         )
         super().__init__(params, defaults)
-
-    @torch.no_grad()
-    def step(self, closure: Callable[[], Tensor] | None = None) -> Tensor | None:
-        """Perform one optimisation step; ``closure`` re-evaluates the loss (optional)."""
-        loss = None
-        if closure is not None:
-            with torch.enable_grad():
-                loss = closure()
-        for group in self.param_groups:
-            for p in group["params"]:
-                if p.grad is None:
-                    continue
-                if p.grad.is_sparse:
-                    raise ValueError("RiemannianAdam does not support sparse gradients")
-                self._step_param(p, group)
-        return loss
 
     def _step_param(self, p: Tensor, group: dict[str, Any]) -> None:
         beta1, beta2 = group["betas"]
