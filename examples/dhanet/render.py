@@ -43,11 +43,16 @@ def _np(x: _ArrayLike, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
     return a
 
 
+def _background(size: tuple[int, int]) -> np.ndarray:
+    """The plain light-grey panel ``(H, W, 3)`` float32 behind meshes without an image."""
+    return np.full((*size, 3), 0.92, dtype=np.float32)
+
+
 def _image_hwc(image: _ArrayLike | None, size: tuple[int, int] | None) -> np.ndarray:
     if image is None:
         if size is None:
             raise ValueError("image_size: expected (H, W) when no image is given, got None")
-        return np.full((*size, 3), 0.92, dtype=np.float32)
+        return _background(size)
     a = np.asarray(image.detach().cpu() if isinstance(image, Tensor) else image, dtype=np.float32)
     if a.ndim == 3 and a.shape[0] == 3 and a.shape[-1] != 3:
         return np.clip(a.transpose(1, 2, 0) + 0.5, 0.0, 1.0)  # network input: pixels/255 - 0.5
@@ -110,7 +115,7 @@ def render_pair(
         colors,
         K2,
         (H, W),
-        background=np.full((H, W, 3), 0.92, dtype=np.float32),
+        background=_background((H, W)),
     )
     panels = np.concatenate([overlay, np.asarray(second.rgb)], axis=1)
     return (np.clip(panels, 0.0, 1.0) * 255 + 0.5).astype(np.uint8)

@@ -6,7 +6,6 @@ import json
 import math
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -20,14 +19,7 @@ from examples.dhanet.models import DHANet, DHANetConfig
 sys.path.insert(0, str(Path(__file__).parent))
 from test_train import TinyDataset
 
-
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread() -> Iterator[None]:
-    """One intra-op thread (``-n 2`` on 2 shared cores)."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def test_evaluate_writes_table_json_pngs_and_meshes(tmp_path: Path) -> None:

@@ -18,14 +18,7 @@ from examples.dhanet.hand import HandAssets, from_mano_pickle, load_bundled_hand
 from examples.dhanet.hand.assets import BUNDLED_RIGHT, mirror_assets
 from examples.dhanet.hand.build_hand import build_procedural_hand
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    """Small batched ops: one intra-op thread is faster on the shared 2-core box (restored)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

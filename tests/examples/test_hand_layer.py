@@ -12,14 +12,7 @@ from scipy.spatial.transform import Rotation
 from examples.dhanet.hand import MANO_TO_MANOPTH, HandLayer, load_bundled_hand
 from examples.dhanet.hand.rotations import axis_angle_to_matrix, pose_feature
 
-
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    """Small batched ops: one intra-op thread is faster on the shared 2-core box (restored)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -65,14 +65,7 @@ def _trimesh_distance(m: trimesh.Trimesh, pts: np.ndarray) -> np.ndarray:
     return np.linalg.norm(q - np.repeat(pts, F, 0), axis=1).reshape(len(pts), F).min(1)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    """These kernels run many mid-sized ops; on the shared 2-core box two intra-op threads
-    are several times slower than one, so this module runs single-threaded (then restores)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

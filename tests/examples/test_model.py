@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -24,14 +23,7 @@ SMALL = {"width": 8, "k": 4}
 IMAGE = 128  # deep maps 4x4, shallow 32x32
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_thread() -> Iterator[None]:
-    """One intra-op thread: the suite runs with ``-n 2`` on 2 shared cores, where more
-    threads per worker only oversubscribe them."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def torchvision_resnet18_shapes() -> dict[str, tuple[int, ...]]:

@@ -22,13 +22,7 @@ from examples.dhanet.render import (
 K = np.array([[480.0, 0, 64], [0, 480.0, 64], [0, 0, 1]])
 
 
-@pytest.fixture(scope="module", autouse=True)
-def _one_thread():
-    """Small batched ops: one intra-op thread is faster on the shared 2-core box (restored)."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -22,10 +22,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from torch.utils.data import Dataset
 
+from examples.dhanet.data.base import HandCropDataset, check_index
 from examples.dhanet.data.io import CorruptFileError, MissingFileError, load_image, require_dir
-from examples.dhanet.data.transforms import AugmentConfig, EpochAugmentMixin, RawSample, make_sample
+from examples.dhanet.data.transforms import AugmentConfig, RawSample
 from examples.dhanet.shapes import sample_surface
 
 __all__ = ["FHB_CAM_EXTR", "FHB_CAM_INTR", "FHB_TO_MANOPTH", "FHBDataset", "load_ply"]
@@ -98,7 +98,7 @@ def _to_cam(points_world_mm: np.ndarray) -> np.ndarray:
     return (hom @ FHB_CAM_EXTR.T)[:, :3]
 
 
-class FHBDataset(EpochAugmentMixin, Dataset):
+class FHBDataset(HandCropDataset):
     """FHB- samples as the shared sample dict (see :mod:`examples.dhanet.data`).
 
     Args:
@@ -128,18 +128,18 @@ class FHBDataset(EpochAugmentMixin, Dataset):
         scale_factor: float = 2.2,
         max_samples: int | None = None,
     ) -> None:
-        if split not in ("train", "val", "test"):
-            raise ValueError(f"split: expected 'train', 'val' or 'test', got {split!r}")
-        if split == "val" and not val_every:
-            raise ValueError("split: 'val' needs val_every (FHB- has subjects 1,3,4 / 2,5,6 only)")
-        self.root = Path(root)
-        self.split = split
-        self.ncomps = ncomps
-        self.augment = augment
-        self.flip_left = flip_left
-        self.seed = seed
-        self.out_size = out_size
-        self.scale_factor = scale_factor
+        super().__init__(
+            root,
+            split,
+            val_every=val_every,
+            no_val="FHB- has subjects 1,3,4 / 2,5,6 only",
+            ncomps=ncomps,
+            augment=augment,
+            flip_left=flip_left,
+            seed=seed,
+            out_size=out_size,
+            scale_factor=scale_factor,
+        )
         video = require_dir(self.root / "Video_files", self.name, _LAYOUT)
         skel_root = require_dir(self.root / "Hand_pose_annotation_v1", self.name, _LAYOUT)
         obj_root = require_dir(self.root / "Object_6D_pose_annotation_v1_1", self.name, _LAYOUT)
@@ -192,13 +192,9 @@ class FHBDataset(EpochAugmentMixin, Dataset):
             self.models[name] = (verts, faces, pts.astype(np.float64))
         return self.models[name]
 
-    def __len__(self) -> int:
-        return len(self.frames)
-
     def load_raw(self, index: int) -> RawSample:
         """The sample ``index`` in camera coordinates (mm, OpenCV axes), before cropping."""
-        if not 0 <= index < len(self):
-            raise IndexError(f"index: expected 0 <= index < {len(self)}, got {index}")
+        check_index(index, len(self))
         info = self.frames[index]
         path = self.video_root / info["tag"] / "color" / f"color_{info['frame']:04d}.jpeg"
         image = load_image(path, index)
@@ -218,18 +214,4 @@ class FHBDataset(EpochAugmentMixin, Dataset):
             side="right",
             sample_id=f"{info['tag']}/{info['frame']:04d}",
             dataset=self.name,
-        )
-
-    def __getitem__(self, index: int) -> dict[str, Any]:
-        raw = self.load_raw(index)
-        rng = self._augment_rng(index) if self.augment else None
-        return make_sample(
-            raw,
-            out_size=self.out_size,
-            crop="hand",
-            scale_factor=self.scale_factor,
-            flip_left=self.flip_left,
-            augment=self.augment,
-            rng=rng,
-            ncomps=self.ncomps,
         )

@@ -23,19 +23,16 @@ Images are cropped around the hand (``scale_factor`` x the 2-D joint or box exte
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset
 
+from examples.dhanet.data.base import HandCropDataset, check_index
 from examples.dhanet.data.io import CorruptFileError, load_image, load_obj, load_pickle, require_dir
 from examples.dhanet.data.transforms import (
     AugmentConfig,
-    EpochAugmentMixin,
     RawSample,
     axis_angle_matrix,
-    make_sample,
     matrix_axis_angle,
     project,
 )
@@ -48,7 +45,7 @@ _LAYOUT = "{root}/{train,evaluation}/SEQ/{rgb,meta}/%04d.{png,pkl}"
 _E = np.diag([1.0, -1.0, -1.0])
 
 
-class HO3DDataset(EpochAugmentMixin, Dataset):
+class HO3DDataset(HandCropDataset):
     """HO-3D v2 samples as the shared sample dict (see :mod:`examples.dhanet.data`).
 
     Args:
@@ -83,19 +80,19 @@ class HO3DDataset(EpochAugmentMixin, Dataset):
         scale_factor: float = 2.2,
         max_samples: int | None = None,
     ) -> None:
-        if split not in ("train", "val", "test"):
-            raise ValueError(f"split: expected 'train', 'val' or 'test', got {split!r}")
-        if split == "val" and not val_every:
-            raise ValueError("split: 'val' needs val_every (HO-3D has no official val split)")
-        self.root = Path(root)
-        self.split = split
+        super().__init__(
+            root,
+            split,
+            val_every=val_every,
+            no_val="HO-3D has no official val split",
+            ncomps=ncomps,
+            augment=augment,
+            flip_left=flip_left,
+            seed=seed,
+            out_size=out_size,
+            scale_factor=scale_factor,
+        )
         self.ycb_root = None if ycb_root is None else Path(ycb_root)
-        self.ncomps = ncomps
-        self.augment = augment
-        self.flip_left = flip_left
-        self.seed = seed
-        self.out_size = out_size
-        self.scale_factor = scale_factor
         folder = "evaluation" if split == "test" else "train"
         base = require_dir(self.root / folder, self.name, _LAYOUT)
         seqs = sorted(p.name for p in base.iterdir() if p.is_dir())
@@ -122,9 +119,6 @@ class HO3DDataset(EpochAugmentMixin, Dataset):
                 self.hands_mean = np.asarray(hand_assets.hands_mean, dtype=np.float64)
         self._mesh_cache: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
-    def __len__(self) -> int:
-        return len(self.frames)
-
     def _object(self, name: str, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if name not in self._mesh_cache:
             assert self.ycb_root is not None
@@ -136,8 +130,7 @@ class HO3DDataset(EpochAugmentMixin, Dataset):
 
     def load_raw(self, index: int) -> RawSample:
         """The sample ``index`` in camera coordinates (mm, OpenCV axes), before cropping."""
-        if not 0 <= index < len(self):
-            raise IndexError(f"index: expected 0 <= index < {len(self)}, got {index}")
+        check_index(index, len(self))
         seq_dir, frame = self.frames[index]
         meta_path = seq_dir / "meta" / f"{frame}.pkl"
         meta = load_pickle(meta_path, index)
@@ -208,18 +201,4 @@ class HO3DDataset(EpochAugmentMixin, Dataset):
             dataset=self.name,
             has_hand_joints3d=has_joints,
             crop_box=None if (has_joints or box is None) else np.asarray(box, dtype=np.float64),
-        )
-
-    def __getitem__(self, index: int) -> dict[str, Any]:
-        raw = self.load_raw(index)
-        rng = self._augment_rng(index) if self.augment else None
-        return make_sample(
-            raw,
-            out_size=self.out_size,
-            crop="hand",
-            scale_factor=self.scale_factor,
-            flip_left=self.flip_left,
-            augment=self.augment,
-            rng=rng,
-            ncomps=self.ncomps,
         )

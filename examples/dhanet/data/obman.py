@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 from torch.utils.data import Dataset
 
+from examples.dhanet.data.base import check_index
 from examples.dhanet.data.io import (
     CorruptFileError,
     load_image,
@@ -149,8 +150,7 @@ class ObManDataset(EpochAugmentMixin, Dataset):
 
     def load_raw(self, index: int) -> RawSample:
         """The sample ``index`` in camera coordinates (mm, OpenCV axes), before cropping."""
-        if not 0 <= index < len(self):
-            raise IndexError(f"index: expected 0 <= index < {len(self)}, got {index}")
+        check_index(index, len(self))
         prefix = self.prefixes[index]
         meta_path = self.meta_dir / f"{prefix}.pkl"
         meta = load_pickle(meta_path, index)
