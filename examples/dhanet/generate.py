@@ -145,9 +145,17 @@ def _skin_colors(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.clip(cols, 0, 1)
 
 
-def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+def _random_rotation(rng: np.random.Generator, max_angle_deg: float = 180.0) -> np.ndarray:
+    """A rotation matrix (3, 3): uniform on SO(3) for ``max_angle_deg >= 180``; below, the
+    same draw with its rotation angle scaled from [0, 180] into [0, max_angle_deg] degrees
+    about the same axis (the generator state advances identically either way)."""
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
+    if max_angle_deg < 180.0:
+        q = q if q[0] >= 0 else -q
+        half = np.arccos(np.clip(q[0], -1.0, 1.0)) * max_angle_deg / 180.0
+        axis = q[1:] / max(float(np.linalg.norm(q[1:])), 1e-12)
+        q = np.concatenate([[np.cos(half)], np.sin(half) * axis])
     w, x, y, z = q
     return np.array(
         [
@@ -171,14 +179,17 @@ def make_scene(
     *,
     image_size: int = 256,
     sample_name: str = "train_00000000",
+    max_wrist_angle: float = 180.0,
 ) -> Scene:
-    """Sample, grasp, place and render one scene with the generator ``rng``."""
+    """Sample, grasp, place and render one scene with the generator ``rng``; the wrist
+    rotation is uniform on SO(3), or of angle at most ``max_wrist_angle`` degrees from the
+    hand model's rest orientation (an easier distribution, see :func:`_random_rotation`)."""
     category = CATEGORIES[rng.integers(len(CATEGORIES))]
     shape = random_shape(category, rng)
     betas = np.clip(rng.normal(0.0, 1.0, size=10), -2.5, 2.5)
     g = grasp_object(layer, betas, shape, rng)
     # Wrist rotation: the whole grasp rotates about the wrist; then placed in front of the camera.
-    R_w = _random_rotation(rng)
+    R_w = _random_rotation(rng, max_wrist_angle)
     hand_v = g.verts @ R_w.T  # mm, wrist-centred
     hand_j = g.joints @ R_w.T
     R_obj = R_w @ g.R
@@ -263,6 +274,7 @@ def make_scene(
         "grasp_penetration_mm": g.penetration_mm,
         "grasp_contact_fingers": g.contact_fingers,
         "cam_intr": K,
+        "max_wrist_angle_deg": float(max_wrist_angle),
     }
     points = sample_surface(shape.verts, shape.faces, 600, rng)
     return Scene(image, meta, shape.verts, shape.faces, points, r.face_id, n_hand_f, g)
@@ -292,8 +304,8 @@ def _init_worker() -> None:
     _worker_state()
 
 
-def _make_and_write(job: tuple[str, str, int, int, int]) -> float:
-    out, split, i, seed, image_size = job
+def _make_and_write(job: tuple[str, str, int, int, int, float]) -> float:
+    out, split, i, seed, image_size, max_wrist_angle = job
     rng = np.random.default_rng((seed, SPLITS.index(split), i))
     scene = make_scene(
         _WORKER["layer"],
@@ -301,6 +313,7 @@ def _make_and_write(job: tuple[str, str, int, int, int]) -> float:
         rng,
         image_size=image_size,
         sample_name=f"{split}_{i:08d}",
+        max_wrist_angle=max_wrist_angle,
     )
     write_scene(Path(out), split, i, scene)
     return float(scene.meta["grasp_penetration_mm"])
@@ -355,10 +368,12 @@ def generate(
     test_frac: float = 0.1,
     workers: int = 1,
     progress: bool = True,
+    max_wrist_angle: float = 180.0,
 ) -> dict[str, Any]:
     """Write ``num`` frames (train/val/test by the fractions) under ``out``, skipping frames
     already written; returns counts, timing and the penetration statistics (mm) of the frames
-    made in this run."""
+    made in this run. ``max_wrist_angle`` (degrees, in (0, 180]) bounds the wrist rotation
+    (180 = uniform on SO(3), the default; smaller = an easier set, as ``quick`` uses)."""
     if num < 1:
         raise ValueError(f"num: expected a positive number of frames, got {num}")
     if image_size < 32:
@@ -369,6 +384,8 @@ def generate(
         )
     if workers < 1:
         raise ValueError(f"workers: expected >= 1, got {workers}")
+    if not 0 < max_wrist_angle <= 180:
+        raise ValueError(f"max_wrist_angle: expected degrees in (0, 180], got {max_wrist_angle}")
     out = Path(out)
     sizes = split_sizes(num, val_frac, test_frac)
     jobs = [(s, i) for s in SPLITS for i in range(sizes[s])]
@@ -376,7 +393,7 @@ def generate(
     skipped = len(jobs) - len(todo)
     pens: list[float] = []
     t0 = time.perf_counter()
-    args = [(str(out), s, i, seed, image_size) for s, i in todo]
+    args = [(str(out), s, i, seed, image_size, max_wrist_angle) for s, i in todo]
     bar = tqdm(total=len(todo), desc="generate-data", unit="scene", disable=not progress)
     if workers > 1 and len(todo) > 1:
         ctx = mp.get_context("fork")
@@ -493,6 +510,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--val-frac", type=float, default=0.1, help="fraction of frames in val")
     parser.add_argument("--test-frac", type=float, default=0.1, help="fraction of frames in test")
     parser.add_argument(
+        "--max-wrist-angle",
+        type=float,
+        default=180.0,
+        help="largest wrist rotation angle in degrees (180 = uniform on SO(3); less = easier)",
+    )
+    parser.add_argument(
         "--workers", type=int, default=1, help="worker processes (each single-threaded)"
     )
     parser.add_argument(
@@ -531,6 +554,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         val_frac=args.val_frac,
         test_frac=args.test_frac,
         workers=args.workers,
+        max_wrist_angle=args.max_wrist_angle,
     )
     print(
         f"wrote {stats['written']} frames, skipped {stats['skipped']} existing, "
