@@ -34,7 +34,7 @@ from tqdm import tqdm
 
 from examples.dhanet.data.io import atomic_write_bytes, save_obj_text
 from examples.dhanet.data.transforms import matrix_axis_angle, project
-from examples.dhanet.grasp import Grasp, grasp_object
+from examples.dhanet.grasp import Grasp, grasp_object, random_rotation
 from examples.dhanet.hand import HandLayer, load_bundled_hand
 from examples.dhanet.raster import concat_meshes, render
 from examples.dhanet.shapes import CATEGORIES, random_shape, sample_surface
@@ -145,27 +145,6 @@ def _skin_colors(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.clip(cols, 0, 1)
 
 
-def _random_rotation(rng: np.random.Generator, max_angle_deg: float = 180.0) -> np.ndarray:
-    """A rotation matrix (3, 3): uniform on SO(3) for ``max_angle_deg >= 180``; below, the
-    same draw with its rotation angle scaled from [0, 180] into [0, max_angle_deg] degrees
-    about the same axis (the generator state advances identically either way)."""
-    q = rng.normal(size=4)
-    q /= np.linalg.norm(q)
-    if max_angle_deg < 180.0:
-        q = q if q[0] >= 0 else -q
-        half = np.arccos(np.clip(q[0], -1.0, 1.0)) * max_angle_deg / 180.0
-        axis = q[1:] / max(float(np.linalg.norm(q[1:])), 1e-12)
-        q = np.concatenate([[np.cos(half)], np.sin(half) * axis])
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def camera_matrix(image_size: int) -> np.ndarray:
     """ObMan's intrinsics (f = 480, c = 128 at 256 px) scaled to ``image_size`` -> (3, 3)."""
     s = image_size / 256.0
@@ -183,13 +162,14 @@ def make_scene(
 ) -> Scene:
     """Sample, grasp, place and render one scene with the generator ``rng``; the wrist
     rotation is uniform on SO(3), or of angle at most ``max_wrist_angle`` degrees from the
-    hand model's rest orientation (an easier distribution, see :func:`_random_rotation`)."""
+    hand model's rest orientation (an easier distribution,
+    see :func:`~examples.dhanet.grasp.random_rotation`)."""
     category = CATEGORIES[rng.integers(len(CATEGORIES))]
     shape = random_shape(category, rng)
     betas = np.clip(rng.normal(0.0, 1.0, size=10), -2.5, 2.5)
     g = grasp_object(layer, betas, shape, rng)
     # Wrist rotation: the whole grasp rotates about the wrist; then placed in front of the camera.
-    R_w = _random_rotation(rng, max_wrist_angle)
+    R_w = random_rotation(rng, max_wrist_angle)
     hand_v = g.verts @ R_w.T  # mm, wrist-centred
     hand_j = g.joints @ R_w.T
     R_obj = R_w @ g.R

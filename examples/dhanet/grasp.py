@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from examples.dhanet.data.transforms import axis_angle_matrix
 from examples.dhanet.hand import HandLayer
 from examples.dhanet.shapes import Shape
 
@@ -172,7 +173,7 @@ def grasp_object(
     if shape.category != "sphere" and axis_z > 1.2 * axis_xy:
         R = basis @ _small_rotation(rng, 0.35) @ _rot_about_z(rng.uniform(0, 2 * np.pi))
     else:
-        R = _random_rotation(rng)
+        R = random_rotation(rng)
     # Slide the object along the palm normal so it just touches the palm (gap_mm).
     slide = rng.uniform(-0.25, 0.25) * 30.0 * frame.t + rng.uniform(-0.1, 0.2) * 30.0 * frame.d
     anchor = frame.palm + slide
@@ -281,18 +282,21 @@ def _rot_about_z(a: float) -> np.ndarray:
 
 
 def _small_rotation(rng: np.random.Generator, scale: float) -> np.ndarray:
-    w = rng.normal(0.0, scale, size=3)
-    t = np.linalg.norm(w)
-    if t < 1e-12:
-        return np.eye(3)
-    k = w / t
-    Kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(t) * Kx + (1 - np.cos(t)) * Kx @ Kx
+    """A rotation of axis-angle ``~ N(0, scale^2 I)`` (radians) -> (3, 3)."""
+    return axis_angle_matrix(rng.normal(0.0, scale, size=3))
 
 
-def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+def random_rotation(rng: np.random.Generator, max_angle_deg: float = 180.0) -> np.ndarray:
+    """A rotation matrix (3, 3): uniform on SO(3) for ``max_angle_deg >= 180``; below, the
+    same draw with its rotation angle scaled from [0, 180] into [0, max_angle_deg] degrees
+    about the same axis (the generator state advances identically either way)."""
     q = rng.normal(size=4)
     q /= np.linalg.norm(q)
+    if max_angle_deg < 180.0:
+        q = q if q[0] >= 0 else -q
+        half = np.arccos(np.clip(q[0], -1.0, 1.0)) * max_angle_deg / 180.0
+        axis = q[1:] / max(float(np.linalg.norm(q[1:])), 1e-12)
+        q = np.concatenate([[np.cos(half)], np.sin(half) * axis])
     w, x, y, z = q
     return np.array(
         [

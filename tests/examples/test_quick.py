@@ -12,7 +12,8 @@ import torch
 
 from examples.dhanet.data import SyntheticDataset, collate
 from examples.dhanet.data.io import load_pickle
-from examples.dhanet.generate import _random_rotation, generate
+from examples.dhanet.generate import generate
+from examples.dhanet.grasp import random_rotation
 from examples.dhanet.icosphere import icosphere
 from examples.dhanet.metrics import mean_joint_error
 from examples.dhanet.models import DHANet, DHANetConfig
@@ -31,8 +32,8 @@ def test_wrist_rotation_bound_scales_the_angle_about_the_same_axis() -> None:
     full_rng, bound_rng = np.random.default_rng(5), np.random.default_rng(5)
     angles = []
     for _ in range(200):
-        R_full = _random_rotation(full_rng)
-        R = _random_rotation(bound_rng, 45.0)
+        R_full = random_rotation(full_rng)
+        R = random_rotation(bound_rng, 45.0)
         np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) == pytest.approx(1.0)
         a_full, ax_full = _angle_axis(R_full)
