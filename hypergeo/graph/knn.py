@@ -120,7 +120,7 @@ def knn(
         manifold: a ``PoincareBall`` or ``Euclidean`` instance.
         exclude_self: never return ``j == i`` for query ``i`` (masked by index, so duplicates
             of the query at other indices are still found). Meant for ``y = x``.
-        chunk_size: query rows per block of the search (default: a block of about ``2^21``
+        chunk_size: query rows per block of the search (default: a block of about ``2^22``
             scores); only memory and speed depend on it, never the result.
 
     Returns:

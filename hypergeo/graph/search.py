@@ -9,8 +9,9 @@ with ``w_j = 1 / L_{y_j}`` (``w_j = 1`` in flat space). Per block of query rows:
    ``lb_j = w_j (|x|^2 + |y_j|^2 - 2<x, y_j>) - 2 g0 W_j``, ``W_j = w_j (|x| + |y_j|)^2``,
    where ``g0 W_j`` bounds the rounding of the expanded form (``poincare._gram_error``); so
    ``lb_j <= t_j`` rigorously, with no transcendental function and no ``(N, M, D)`` tensor;
-2. ``topk`` keeps ``k + SPARE`` candidates by ``lb``: every other point has ``t >= lb >=``
-   the largest candidate ``lb``;
+2. the ``k + SPARE`` smallest ``lb`` are kept as candidates (:func:`~.select.smallest_k`,
+   exact like ``torch.topk`` and faster): every other point has ``t >= lb >=`` the largest
+   candidate ``lb``;
 3. the candidates are re-ranked by exact scores from direct differences (one fused
    ``torch.cdist`` on the gathered candidates), and the ``k`` best are *certified* when their
    largest exact score does not exceed the largest candidate ``lb``;
@@ -30,13 +31,15 @@ from torch import Tensor
 
 from ..manifolds import poincare as P
 from .gather import _gather_flat
+from .select import smallest_k
 
 #: Spare candidates kept beyond ``k`` by the matrix-product search.
 SPARE = 4
-#: Scores per block of the matrix-product search (8 MiB of float32), which bounds its memory.
-BLOCK_ELEMS = 2**21
-#: Coordinates per sub-block of the exact re-rank (1 MiB of float32: stays in cache).
-RERANK_ELEMS = 2**18
+#: Scores per block of the matrix-product search (16 MiB of float32), which bounds its memory.
+BLOCK_ELEMS = 2**22
+#: Coordinates per sub-block of the exact re-rank (4 MiB of float32: within a CPU's last-level
+#: cache; 1 MiB blocks measured 10-20% slower at DHANet sizes, from the Python loop).
+RERANK_ELEMS = 2**20
 
 
 def conformal(x: Tensor, sqrt_c: Tensor) -> Tensor:
@@ -50,7 +53,8 @@ def conformal(x: Tensor, sqrt_c: Tensor) -> Tensor:
     """
     if x.dtype == torch.float64 or x.device.type == "mps":
         return P._conformal(x, sqrt_c.to(x.dtype))
-    L = P._conformal(x.double(), sqrt_c.double()).to(x.dtype)
+    n = torch.linalg.vector_norm(x, dim=-1, keepdim=True, dtype=torch.float64)  # no f64 copy
+    L = P._conformal_of_norm(n, sqrt_c.double()).to(x.dtype)
     return L.clamp_min(torch.finfo(x.dtype).eps)
 
 
@@ -135,7 +139,7 @@ def search(
                 lb.masked_fill_(invalid[b0:b1, None, :], inf)
             if exclude_self:
                 lb.diagonal(offset=r0, dim1=1, dim2=2).fill_(inf)
-            lbk, cand = lb.topk(kk, dim=-1, largest=False, sorted=False)
+            lbk, cand = smallest_k(lb, kk)
             del lb
             dn = _candidate_norms(x[b0:b1, r0:r1], y[b0:b1], cand)
             w = None if ops.w is None else _gather_flat(ops.w[b0:b1], cand).squeeze(-1)
@@ -191,6 +195,6 @@ def exhaustive(ops: Operands, b: Tensor, i: Tensor, k: int, out: Tensor, out_dn:
                 t[mine, iq[mine]] = inf
             if ops.invalid is not None:
                 t = t.masked_fill(ops.invalid[bb].view(1, M), inf)
-            pos = t.topk(k, dim=-1, largest=False, sorted=False).indices
+            pos = smallest_k(t, k)[1]
             out[bb, iq] = pos
             out_dn[bb, iq] = dn.gather(-1, pos)
