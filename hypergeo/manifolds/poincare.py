@@ -146,11 +146,6 @@ def _artanh(z: Tensor) -> Tensor:
     return torch.atanh(z.clamp(max=1.0 - eps / 2))
 
 
-def _tanh_ratio(r: Tensor) -> Tensor:
-    """``tanh(r) / r`` for ``r >= 0`` with the limit 1 at ``r = 0`` (``r`` already clamped)."""
-    return torch.tanh(r) / r
-
-
 def _artanh_ratio(r: Tensor) -> Tensor:
     """``artanh(r) / r`` for ``r > 0`` (``r`` already clamped away from 0)."""
     return _artanh(r) / r
@@ -217,9 +212,11 @@ def _mobius_add(x: Tensor, y: Tensor, c: Tensor) -> Tensor:
 
 
 def _expmap0(u: Tensor, c: Tensor) -> Tensor:
+    # the projection folded into the scalar: s|exp_0(u)| = tanh(s|u|), so projecting to
+    # rmax is min(tanh(s|u|), rmax) / (s|u|) -- one norm and one full-size product
     sqrt_c = c.sqrt()
     su = sqrt_c * _norm(u)
-    return _project(_tanh_ratio(su) * u, c)
+    return torch.tanh(su).clamp_max(_max_radius(u.dtype)) / su * u
 
 
 def _logmap0(y: Tensor, c: Tensor) -> Tensor:

@@ -21,43 +21,80 @@ def _tiny(dtype: torch.dtype) -> float:
     return math.sqrt(torch.finfo(dtype).tiny)
 
 
+def _exp0_scalars(u: Tensor, s: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Per-row ``(s|u|, L_y, alpha)`` of ``y = exp_0(u) = alpha u`` (projected to ``1 - eps``),
+    ``L_y = 1 - c|y|^2 = sech^2(s|u|)`` without overflow; ``u: (..., D) -> 3 x (..., 1)``."""
+    eps = torch.finfo(u.dtype).eps
+    su = (s * torch.linalg.vector_norm(u, dim=-1, keepdim=True)).clamp_min(_tiny(u.dtype))
+    t = torch.tanh(su).clamp(max=1.0 - eps)
+    e = torch.exp(-2 * su)  # 1 - tanh^2 = sech^2 = 4e / (1 + e)^2
+    Ly = torch.maximum(4 * e / (1 + e).square(), torch.full_like(su, eps * (2 - eps)))
+    return su, Ly, t / su
+
+
+def _log0_factor(z2: Tensor, LyLb: Tensor, den: Tensor, s: Tensor) -> Tensor:
+    """``artanh(s|z|) / (s|z|)`` with the ``artanh`` from the exact ``1 - c|z|^2 = L_y L_b /
+    den`` (accurate within rounding of the boundary); all per-row scalars."""
+    eps = torch.finfo(z2.dtype).eps
+    sz = (s * z2.clamp_min(0.0).sqrt()).clamp_min(_tiny(z2.dtype))
+    r = sz.clamp(max=1.0 - eps)
+    Lz = (LyLb / den).clamp_min(eps * (2 - eps))
+    return (torch.log1p(r) - 0.5 * torch.log(Lz)) / sz
+
+
 def exp0_add_log0(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
-    r"""``log_0(exp_0(u) (+) b)`` from per-row scalars and three full-size passes.
+    r"""``log_0(exp_0(u) (+) b)`` as ``A u + C b`` with per-row scalars ``A``, ``C``.
 
     With ``s = sqrt(c)``, ``t = min(tanh(s|u|), 1 - eps)`` (the projection of ``exp_0``),
-    ``y = t u / (s|u|)``, ``L_y = 1 - t^2 = sech^2(s|u|)``, ``L_b = 1 - c|b|^2`` and
-    ``w = y + b``: ``z = y (+) b = (L_y w + c|w|^2 y) / den``, ``den = L_y L_b + c|w|^2`` (the
-    cancellation-free form of Möbius addition, a sum of non-negative terms even for
-    ``y ~ -b`` near the boundary); then ``log_0`` of the projected ``z`` is
-    ``artanh(s|z|) z / (s|z|)`` with the ``artanh`` taken from the exact conformal term
-    ``1 - c|z|^2 = L_y L_b / den``, so points within rounding of the boundary keep their
-    accuracy. ``u: (..., D)``, ``b: (D,)`` ``-> (..., D)``.
+    ``y = alpha u``, ``alpha = t / (s|u|)``, ``L_y = 1 - t^2 = sech^2(s|u|)``,
+    ``L_b = 1 - c|b|^2`` and ``w = y + b``: ``z = y (+) b = (L_y w + c|w|^2 y) / den``,
+    ``den = L_y L_b + c|w|^2`` (the cancellation-free form of Möbius addition), then ``log_0``
+    of the projected ``z`` is ``artanh(s|z|) z / (s|z|)``, the ``artanh`` taken from the exact
+    conformal term ``1 - c|z|^2 = L_y L_b / den`` so points within rounding of the boundary
+    keep their accuracy. Everything but ``u`` and the output is a per-row scalar of ``|u|`` and
+    ``<u, b>`` (``|w|^2 = alpha^2 |u|^2 + 2 alpha <u, b> + |b|^2``), so the kernel costs a few
+    full-size passes forward and backward. Where ``y`` nearly cancels ``b`` (the expanded
+    ``|w|^2`` loses more than ``64 eps`` of ``den``, or ``|w|^2 < S / 64`` with ``S`` its
+    terms' sum) the tensor is evaluated from the explicit ``w`` instead
+    (:func:`_exp0_add_log0_explicit`). ``u: (..., D)``, ``b: (D,)`` ``-> (..., D)``.
     """
     eps = torch.finfo(u.dtype).eps
-    tiny = _tiny(u.dtype)
-    floor = eps * (2 - eps)  # L at the projection radius 1 - eps
     s = c.sqrt()
-    su = (s * torch.linalg.vector_norm(u, dim=-1, keepdim=True)).clamp_min(tiny)
-    t = torch.tanh(su).clamp(max=1.0 - eps)
-    e = torch.exp(-2 * su)  # 1 - tanh^2 = sech^2 = 4e / (1 + e)^2, no overflow
-    Ly = torch.maximum(4 * e / (1 + e).square(), torch.full_like(su, floor))
-    alpha = t / su  # y = alpha u
-    sb = s * torch.linalg.vector_norm(b)
+    su, Ly, alpha = _exp0_scalars(u, s)
+    b2 = (b * b).sum()
+    sb = s * torch.linalg.vector_norm(b)  # its gradient at b = 0 (the initial bias) is 0
     Lb = (1 - sb).clamp_min(eps / 2) * (1 + sb)  # 1 - c|b|^2
+    u2 = su * su / c
+    ub = (u @ b).unsqueeze(-1)  # <u, b>
+    yy, yb = alpha * alpha * u2, alpha * ub
+    w2 = (yy + 2 * yb + b2).clamp_min(0.0)
+    den = (Ly * Lb + c * w2).clamp_min(torch.finfo(u.dtype).tiny)
+    S = yy + 2 * yb.abs() + b2
+    if not bool(((c * S <= 8 * den) & (64 * w2 >= S)).all()):
+        return _exp0_add_log0_explicit(u, b, c)
+    Pw, Pu = Ly / den, c * w2 * alpha / den  # z = Pw w + Pu u
+    z2 = Pw * Pw * w2 + 2 * Pw * Pu * (alpha * u2 + ub) + Pu * Pu * u2
+    f = _log0_factor(z2, Ly * Lb, den, s)
+    # f z = f Pw (alpha u + b) + f Pu u
+    return torch.addcmul((f * Pw) * b, f * (Pw * alpha + Pu), u)
+
+
+def _exp0_add_log0_explicit(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
+    """:func:`exp0_add_log0` from the explicit ``w = y + b`` (accurate when ``y ~ -b``)."""
+    eps = torch.finfo(u.dtype).eps
+    s = c.sqrt()
+    su, Ly, alpha = _exp0_scalars(u, s)
+    sb = s * torch.linalg.vector_norm(b)
+    Lb = (1 - sb).clamp_min(eps / 2) * (1 + sb)
     w = torch.addcmul(b, alpha, u)  # y + b
     w2 = (w * w).sum(dim=-1, keepdim=True)
     den = (Ly * Lb + c * w2).clamp_min(torch.finfo(u.dtype).tiny)
-    Pw, Pu = Ly / den, c * w2 * alpha / den  # z = Pw w + Pu u
+    Pw, Pu = Ly / den, c * w2 * alpha / den
     # |z|^2 from the scalars (a small |z| from cancellation only enters artanh(r)/r ~ 1 + r^2/3,
     # so its relative error does not matter)
     u2 = su * su / c
-    wu = alpha * u2 + (u @ b).unsqueeze(-1)  # <w, u>
-    z2 = (Pw * Pw * w2 + 2 * Pw * Pu * wu + Pu * Pu * u2).clamp_min(0.0)
-    sz = (s * z2.sqrt()).clamp_min(tiny)
-    # artanh(s|z|) = log1p(s|z|) - log(L_z) / 2, L_z = L_y L_b / den exactly
-    r = sz.clamp(max=1.0 - eps)
-    Lz = (Ly * Lb / den).clamp_min(floor)
-    f = (torch.log1p(r) - 0.5 * torch.log(Lz)) / sz
+    z2 = Pw * Pw * w2 + 2 * Pw * Pu * (alpha * u2 + (u @ b).unsqueeze(-1)) + Pu * Pu * u2
+    f = _log0_factor(z2, Ly * Lb, den, s)
     return torch.addcmul((Pw * f) * w, Pu * f, u)
 
 

@@ -13,7 +13,7 @@ from ._checks import check_feature_map, check_features, check_manifold, check_po
 from ._fused import exp0_add_log0
 from .concat import beta_concat_scales
 from .linear import MobiusLinear
-from .projection import ExpMap0
+from .projection import _check_clip, clip_features
 
 __all__ = ["IHGC"]
 
@@ -21,6 +21,26 @@ __all__ = ["IHGC"]
 def _pixels(fmap: Tensor) -> Tensor:
     """``(B, C, H, W) -> (B, H*W, C)``: one feature vector per pixel."""
     return fmap.flatten(2).transpose(1, 2)
+
+
+def _attention_scores(lq: Tensor, lk: Tensor, idx_q: Tensor, idx_k: Tensor) -> Tensor:
+    """``S[b, i, a, c] = <lq[b, idx_q[b, i, a]], lk[b, idx_k[b, i, c]]>`` for ``lq: (B, Pq, d)``,
+    ``lk: (B, Pk, d)``, ``idx_q, idx_k: (B, N, k)`` ``-> (B, N, k, k)``.
+
+    When the deep maps have fewer pixel pairs than there are scores (``Pq Pk <= N k^2``; 64 x
+    64 against 778 x 256 in DHANet) every score is read from the table of all pixel products
+    ``lq lk^T`` (one small matrix product and one gather); otherwise the neighbours are
+    gathered and multiplied per vertex. Both are exact; the table never materialises the two
+    ``(B, N, k, d)`` neighbour tensors nor their gradients.
+    """
+    B, Pq, _ = lq.shape
+    Pk = lk.shape[1]
+    N, k = idx_q.shape[1:]
+    if Pq * Pk > N * k * k:
+        return knn_gather(lq, idx_q) @ knn_gather(lk, idx_k).transpose(-1, -2)
+    table = (lq @ lk.transpose(-1, -2)).reshape(B, Pq * Pk)
+    flat = (idx_q.unsqueeze(-1) * Pk + idx_k.unsqueeze(-2)).reshape(B, N * k * k)
+    return table.gather(1, flat).view(B, N, k, k)
 
 
 class IHGC(nn.Module):
@@ -88,7 +108,7 @@ class IHGC(nn.Module):
         self.proj_shallow = nn.Linear(shallow_dim, mesh_dim)
         self.proj_hand = nn.Linear(deep_hand_dim, mesh_dim)
         self.proj_obj = nn.Linear(deep_obj_dim, mesh_dim)
-        self.to_ball = ExpMap0(self.manifold, clip_r)
+        self.clip_r = _check_clip(clip_r)
         self.value = MobiusLinear(2 * mesh_dim, out_dim, self.manifold, bias=bias)
         scales = [1.0, 1.0] if self.manifold.is_flat else beta_concat_scales([mesh_dim] * 2)
         self.cat_scale = scales[0]  # equal halves: one factor for both
@@ -98,9 +118,11 @@ class IHGC(nn.Module):
         for m in (self.proj_shallow, self.proj_hand, self.proj_obj, self.value):
             m.reset_parameters()
 
-    def project_image(self, fmap: Tensor, proj: nn.Linear) -> Tensor:
-        """Pixel features ``(B, C, H, W)`` to points ``(B, H*W, mesh_dim)`` in the common ball."""
-        return self.to_ball(proj(_pixels(fmap)))
+    def image_tangents(self, fmap: Tensor, proj: nn.Linear) -> Tensor:
+        """Pixel features ``(B, C, H, W)`` to tangent vectors ``(B, H*W, mesh_dim)`` at the
+        origin (projected, then clipped to ``clip_r``); their points in the common ball are
+        ``manifold.expmap0`` of them."""
+        return clip_features(proj(_pixels(fmap)), self.clip_r)
 
     def _knn(self, queries: Tensor, points: Tensor, name: str) -> Tensor:
         if self.k > points.shape[-2]:
@@ -131,20 +153,24 @@ class IHGC(nn.Module):
                 f"k must be <= the number of mesh vertices {mesh.shape[1]}, got {self.k}"
             )
         M = self.manifold
-        s = self.project_image(shallow, self.proj_shallow)
-        q = self.project_image(deep_hand, self.proj_hand)
-        o = self.project_image(deep_obj, self.proj_obj)
+        # the image points s, q, o enter the formula as exp_0 of these tangents, and every
+        # log_0 of them is the tangent itself: the round trip log_0(exp_0(v)) is skipped
+        # (identical, minus float32's saturation of exp_0 at s|v| >~ 8.7)
+        ts = self.image_tangents(shallow, self.proj_shallow)
+        tq = self.image_tangents(deep_hand, self.proj_hand)
+        to = self.image_tangents(deep_obj, self.proj_obj)
 
         idx_f1 = self._knn(mesh, mesh, "mesh")
-        idx_f2 = self._knn(mesh, s, "shallow")
-        idx_q = self._knn(mesh, q, "deep_hand")
-        idx_k = self._knn(mesh, o, "deep_obj")
+        with torch.no_grad():  # the searches need the points, not their gradients
+            idx_f2 = self._knn(mesh, M.expmap0(ts), "shallow")
+            idx_q = self._knn(mesh, M.expmap0(tq), "deep_hand")
+            idx_k = self._knn(mesh, M.expmap0(to), "deep_obj")
 
         # V = W (x) Cat_beta(f1, f2) (+) b = exp_0(r (W1 log f1 + W2 log f2)) (+) b: the two
         # halves of W act per point before the gather (identical, and k times cheaper).
         W1, W2 = self.value.weight.split(self.mesh_dim, dim=1)
         u1 = knn_gather(M.logmap0(mesh) @ W1.T, idx_f1)
-        u2 = knn_gather(M.logmap0(s) @ W2.T, idx_f2)
+        u2 = knn_gather(ts @ W2.T, idx_f2)
         u = self.cat_scale * (u1 + u2)
         bias = self.value.bias
         if isinstance(M, PoincareBall):  # log_0(exp_0(u) (+) b), fused on per-row scalars
@@ -154,9 +180,9 @@ class IHGC(nn.Module):
             log_v = M.logmap0(M.expmap0(u) if bias is None else M.mobius_add(M.expmap0(u), bias))
         # log_v: (B, N, k, out_dim)
 
-        log_q = knn_gather(M.logmap0(q), idx_q)  # (B, N, k, d)
-        log_k = knn_gather(M.logmap0(o), idx_k)
-        scores = log_q @ log_k.transpose(-1, -2) / math.sqrt(self.mesh_dim)  # (B, N, k, k)
+        scores = _attention_scores(tq, to, idx_q, idx_k) / math.sqrt(
+            self.mesh_dim
+        )  # (B, N, k, k)
         attn = torch.softmax(scores, dim=-1)
         # mean over the k attention rows of (attn @ log_v) == (column mean of attn) @ log_v
         weights = attn.mean(dim=-2, keepdim=True)  # (B, N, 1, k)
@@ -166,5 +192,5 @@ class IHGC(nn.Module):
         return (
             f"{type(self).__name__}(mesh={self.mesh_dim}, shallow={self.shallow_dim}, "
             f"deep_hand={self.deep_hand_dim}, deep_obj={self.deep_obj_dim}, out={self.out_dim}, "
-            f"k={self.k}, manifold={self.manifold!r}, clip_r={self.to_ball.clip_r})"
+            f"k={self.k}, manifold={self.manifold!r}, clip_r={self.clip_r})"
         )

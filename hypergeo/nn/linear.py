@@ -24,9 +24,12 @@ class MobiusLinear(nn.Module):
     on the Poincaré ball of curvature ``-c``, with the bias ``b`` a point of the ball (a
     :class:`~hypergeo.optim.ManifoldParameter`, trained with a Riemannian optimiser). With
     ``manifold=Euclidean()`` it is exactly ``nn.Linear``: ``y = W x + b``. Initialisation:
-    ``W`` as ``nn.Linear``; ``b = exp_0(u)``, ``u ~ U(-1/sqrt(in), 1/sqrt(in))`` (``nn.Linear``'s
-    bias, mapped to the ball). The bias is projected onto the ball in ``forward``, so it stays
-    valid when a learnable curvature shrinks the ball.
+    ``W`` as ``nn.Linear``; ``b = 0``, the origin, as in HGCN (Chami et al., 2019) and HNN++
+    (Shimizu et al., 2021). ``nn.Linear``'s bias, ``U(-1/sqrt(in), 1/sqrt(in))`` per coordinate,
+    would have a tangent norm of about ``sqrt(out / (3 in))`` on the ball, i.e. start a
+    ``3 -> 64`` layer at radius ``tanh(2.7) = 0.99``, where gradients fade and float32 loses
+    digits. The bias is projected onto the ball in ``forward``, so it stays valid when a
+    learnable curvature shrinks the ball.
 
     Args:
         in_features: input dimension ``D_in``.
@@ -55,13 +58,10 @@ class MobiusLinear(nn.Module):
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
-        """``nn.Linear``'s initialisation, with the bias mapped onto the manifold."""
+        """``nn.Linear``'s weight initialisation; the bias at the origin."""
         nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5))
         if self.bias is not None:
-            bound = 1.0 / math.sqrt(self.in_features)
-            with torch.no_grad():
-                u = torch.empty_like(self.bias).uniform_(-bound, bound)
-                self.bias.copy_(self.manifold.expmap0(u))
+            nn.init.zeros_(self.bias)
 
     def forward(self, x: Tensor) -> Tensor:
         """Apply ``W (x) x (+) b`` to points ``x: (..., in_features)``."""

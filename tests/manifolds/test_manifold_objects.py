@@ -77,7 +77,7 @@ class TestPoincareBall:
         ball = PoincareBall()
         assert isinstance(ball, Manifold) and isinstance(ball, torch.nn.Module)
         assert not ball.is_flat
-        assert float(ball.c) == 1.0
+        assert float(ball.c.detach()) == 1.0
         assert list(ball.parameters()) == []
 
     @pytest.mark.parametrize("learnable", [False, True])
@@ -88,14 +88,14 @@ class TestPoincareBall:
         ball = PoincareBall(c, learnable=learnable).to(dtype)
         args = _args(name, c, dtype)
         out = getattr(ball, name)(*args)
-        expected = getattr(P, name)(*args, c=torch.as_tensor(float(ball.c), dtype=dtype))
+        expected = getattr(P, name)(*args, c=torch.as_tensor(float(ball.c.detach()), dtype=dtype))
         assert out.dtype == dtype
         torch.testing.assert_close(out, expected)
 
     def test_learnable_curvature_starts_at_value(self) -> None:
         for c in (1e-3, 0.7, 1.0, 25.0):
             ball = PoincareBall(c, learnable=True)
-            assert math.isclose(float(ball.c), c, rel_tol=1e-6)
+            assert math.isclose(float(ball.c.detach()), c, rel_tol=1e-6)
         assert PoincareBall(0.7, learnable=True).c == 0.7  # to float32, as the issue states
 
     def test_gradient_reaches_raw_c(self) -> None:
@@ -107,7 +107,7 @@ class TestPoincareBall:
         assert torch.isfinite(ball.raw_c.grad) and float(ball.raw_c.grad) != 0.0
         with torch.no_grad():
             ball.raw_c -= 100.0  # any update keeps c > 0 (softplus)
-        assert float(ball.c) > 0
+        assert float(ball.c.detach()) > 0
 
     def test_fixed_curvature_is_not_a_parameter(self) -> None:
         ball = PoincareBall(2.0)
@@ -132,7 +132,7 @@ class TestPoincareBall:
             a.raw_c += 0.25
         b = PoincareBall(3.0, learnable=True)
         b.load_state_dict(a.state_dict())
-        assert float(b.c) == float(a.c)
+        assert float(b.c.detach()) == float(a.c.detach())
 
     @pytest.mark.parametrize("bad", [0.0, -0.5, float("nan"), float("inf")])
     def test_bad_curvature(self, bad: float) -> None:

@@ -29,6 +29,17 @@ def random_points(
         return manifold.to(dtype).expmap0(v)
 
 
+def randomise_biases(module: torch.nn.Module, scale: float = 0.5, seed: int = 1) -> None:
+    """Move every ``MobiusLinear`` bias of ``module`` from its initial origin to a random
+    point (tangent ``N(0, scale^2)`` per coordinate), so that formula tests see the bias."""
+    g = torch.Generator().manual_seed(seed)
+    for m in module.modules():
+        if isinstance(m, hypergeo.nn.MobiusLinear) and m.bias is not None:
+            u = torch.randn(m.bias.shape, generator=g, dtype=m.bias.dtype) * scale
+            with torch.no_grad():
+                m.bias.copy_(m.manifold.to(u.dtype).expmap0(u))
+
+
 def inside(manifold: hypergeo.Manifold, x: torch.Tensor) -> bool:
     if manifold.is_flat:
         return bool(torch.isfinite(x).all())

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from layer_helpers import assert_grads, inside, random_points
+from layer_helpers import assert_grads, inside, random_points, randomise_biases
 
 import hypergeo
 from hypergeo.nn import DHGC, MobiusLinear, faces_to_neighbours
@@ -32,6 +32,7 @@ def _naive_knn_l2(x: torch.Tensor, k: int) -> torch.Tensor:
 def test_euclidean_is_mean_over_knn_of_linear_then_act() -> None:
     flat = hypergeo.Euclidean()
     layer = DHGC(3, 4, k=5, manifold=flat, act=torch.nn.ReLU()).double()
+    randomise_biases(layer)
     x = torch.randn(2, 15, 3, dtype=torch.float64)
     nbr = _naive_knn_l2(x, 5)
     W, b = layer.linear.weight, layer.linear.bias
@@ -46,6 +47,7 @@ def test_euclidean_is_mean_over_knn_of_linear_then_act() -> None:
 def test_hyperbolic_is_midpoint_over_geodesic_knn() -> None:
     ball = hypergeo.PoincareBall(c=0.7)
     layer = DHGC(3, 4, k=5, manifold=ball, act=torch.nn.Tanh()).double()
+    randomise_biases(layer)
     x = random_points(ball, 1, 12, 3, scale=1.2, dtype=torch.float64)
     d = ball.dist(x[0].unsqueeze(1), x[0].unsqueeze(0))  # naive geodesic distances
     nbr = d.argsort(dim=1)[:, :5]
@@ -57,6 +59,7 @@ def test_hyperbolic_is_midpoint_over_geodesic_knn() -> None:
 
 def test_permutation_equivariance(manifold) -> None:
     layer = DHGC(4, 6, k=5, manifold=manifold).double()
+    randomise_biases(layer)
     x = random_points(manifold, 2, 30, 4, scale=1.0, dtype=torch.float64).to(torch.float64)
     perm = torch.randperm(30)
     torch.testing.assert_close(layer(x[:, perm]), layer(x)[:, perm], rtol=1e-10, atol=1e-10)
@@ -97,6 +100,7 @@ def test_stacked_layers_with_different_learnable_curvatures() -> None:
 def test_gradcheck_float64_small() -> None:
     ball = hypergeo.PoincareBall(c=0.7, learnable=True)
     layer = DHGC(3, 2, k=3, manifold=ball).double()
+    randomise_biases(layer)
     x = random_points(ball, 1, 6, 3, dtype=torch.float64).requires_grad_()
     names = [n for n, _ in layer.named_parameters()]
 
@@ -139,6 +143,7 @@ def test_bad_inputs() -> None:
 def test_finite_forward_and_backward_from_origin_to_boundary(dtype, scale) -> None:
     ball = hypergeo.PoincareBall(c=1.0, learnable=True).to(dtype)
     layer = DHGC(6, 8, k=5, manifold=ball).to(dtype)
+    randomise_biases(layer)
     x = ball.expmap0(scale * torch.randn(2, 30, 6, dtype=dtype)).detach().requires_grad_()
     y = layer(x)
     assert torch.isfinite(y).all() and inside(ball, y)

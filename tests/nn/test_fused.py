@@ -159,3 +159,20 @@ def test_exp0_add_log0_is_accurate_for_nearly_opposite_points() -> None:
     for i in range(20):
         ref = torch.tensor(_mp_exp0_add_log0(u[i].tolist(), b.tolist(), 0.7), dtype=torch.float64)
         assert float((got[i] - ref).abs().max() / ref.abs().max()) < 1e-9
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+@pytest.mark.parametrize("scale", [1e-3, 0.5, 3.0])
+def test_exp0_add_log0_scalar_and_explicit_forms_agree(dtype, scale) -> None:
+    from hypergeo.nn._fused import _exp0_add_log0_explicit
+
+    ball = hypergeo.PoincareBall(c=0.7)
+    u = (scale * torch.randn(4, 30, 8, dtype=dtype)).requires_grad_()
+    b = random_points(ball, 8, scale=1.0, dtype=dtype)
+    c = torch.tensor(0.7, dtype=dtype)
+    got, ref = exp0_add_log0(u, b, c), _exp0_add_log0_explicit(u, b, c)
+    tol = TOL[dtype] * max(1.0, float(ref.detach().abs().max()))
+    torch.testing.assert_close(got, ref, rtol=tol, atol=tol)
+    (g1,) = torch.autograd.grad(got.square().sum(), u)
+    (g2,) = torch.autograd.grad(ref.square().sum(), u)
+    torch.testing.assert_close(g1, g2, rtol=50 * tol, atol=50 * tol)

@@ -6,7 +6,7 @@ import math
 
 import pytest
 import torch
-from layer_helpers import assert_grads, random_points
+from layer_helpers import assert_grads, random_points, randomise_biases
 
 import hypergeo
 from hypergeo.nn import IHGC, beta_concat
@@ -65,6 +65,7 @@ def _naive(layer: IHGC, mesh, s_map, h_map, o_map):
 def test_matches_the_naive_formula_float64(kind: str) -> None:
     manifold = hypergeo.PoincareBall(c=0.7) if kind == "ball" else hypergeo.Euclidean()
     layer = _layer(manifold).double()
+    randomise_biases(layer)
     args = _inputs(manifold, torch.float64)
     torch.testing.assert_close(layer(*args), _naive(layer, *args), rtol=1e-10, atol=1e-10)
 
@@ -72,6 +73,7 @@ def test_matches_the_naive_formula_float64(kind: str) -> None:
 def test_euclidean_value_is_linear_on_the_concatenation() -> None:
     flat = hypergeo.Euclidean()
     layer = _layer(flat).double()
+    randomise_biases(layer)
     f = torch.randn(4, 2 * D, dtype=torch.float64)
     ref = f @ layer.value.weight.T + layer.value.bias
     torch.testing.assert_close(layer.value(beta_concat([f[:, :D], f[:, D:]], manifold=flat)), ref)
@@ -79,6 +81,7 @@ def test_euclidean_value_is_linear_on_the_concatenation() -> None:
 
 def test_vertex_permutation_equivariance_and_pixel_permutation_invariance(manifold) -> None:
     layer = _layer(manifold).double()
+    randomise_biases(layer)
     mesh, s, h, o = _inputs(manifold, torch.float64)
     mesh = mesh.to(torch.float64)
     base = layer(mesh, s, h, o)
@@ -93,6 +96,7 @@ def test_vertex_permutation_equivariance_and_pixel_permutation_invariance(manifo
 def test_gradcheck_float64_small() -> None:
     ball = hypergeo.PoincareBall(c=0.7, learnable=True)
     layer = IHGC(3, 2, 2, 2, 2, k=2, manifold=ball).double()
+    randomise_biases(layer)
     g = torch.Generator().manual_seed(0)
     mesh = random_points(ball, 1, 4, 3, dtype=torch.float64).requires_grad_()
     s = torch.randn(1, 2, 2, 2, generator=g, dtype=torch.float64, requires_grad=True)
@@ -141,6 +145,7 @@ def test_bad_inputs() -> None:
 def test_finite_forward_and_backward_from_origin_to_boundary(dtype, scale) -> None:
     ball = hypergeo.PoincareBall(c=1.0, learnable=True).to(dtype)
     layer = IHGC(6, 4, 4, 4, 5, k=3, manifold=ball).to(dtype)
+    randomise_biases(layer)
     mesh = ball.expmap0(scale * torch.randn(2, 30, 6, dtype=dtype)).detach().requires_grad_()
     maps = [scale * torch.randn(2, 4, *hw, dtype=dtype) for hw in ((3, 3), (2, 2), (2, 2))]
     y = layer(mesh, *maps)
@@ -148,3 +153,22 @@ def test_finite_forward_and_backward_from_origin_to_boundary(dtype, scale) -> No
     y.sum().backward()
     assert torch.isfinite(mesh.grad).all()
     assert all(torch.isfinite(p.grad).all() for p in layer.parameters())
+
+
+@pytest.mark.parametrize("pixels", [(6, 5), (40, 50)])  # table of pixel pairs / gathers
+def test_attention_scores_both_paths_float64(pixels: tuple[int, int]) -> None:
+    from hypergeo.nn.ihgc import _attention_scores
+
+    g = torch.Generator().manual_seed(0)
+    B, N, k, d = 2, 7, 3, 4
+    lq = torch.randn(B, pixels[0], d, generator=g, dtype=torch.float64, requires_grad=True)
+    lk = torch.randn(B, pixels[1], d, generator=g, dtype=torch.float64, requires_grad=True)
+    iq = torch.randint(0, pixels[0], (B, N, k), generator=g)
+    ik = torch.randint(0, pixels[1], (B, N, k), generator=g)
+    ref = torch.einsum(
+        "bnad,bncd->bnac",
+        lq[torch.arange(B)[:, None, None], iq],
+        lk[torch.arange(B)[:, None, None], ik],
+    )
+    torch.testing.assert_close(_attention_scores(lq, lk, iq, ik), ref, rtol=1e-12, atol=1e-12)
+    assert torch.autograd.gradcheck(lambda a, b: _attention_scores(a, b, iq, ik), (lq, lk))

@@ -6,7 +6,7 @@ import copy
 
 import pytest
 import torch
-from layer_helpers import assert_grads, inside, random_points
+from layer_helpers import assert_grads, inside, random_points, randomise_biases
 
 import hypergeo
 from hypergeo import poincare
@@ -44,6 +44,7 @@ def test_no_bias_equals_expmap_w_logmap_float64() -> None:
 def test_bias_is_mobius_addition_float64() -> None:
     ball = hypergeo.PoincareBall(c=0.7)
     layer = MobiusLinear(5, 3, ball).double()
+    randomise_biases(layer)
     x = random_points(ball, 7, 5, dtype=torch.float64)
     h = poincare.mobius_matvec(layer.weight, x, c=0.7)
     ref = poincare.mobius_add(h, layer.bias.detach().expand_as(h), c=0.7)
@@ -52,6 +53,7 @@ def test_bias_is_mobius_addition_float64() -> None:
 
 def test_euclidean_is_nn_linear() -> None:
     layer = MobiusLinear(5, 3, hypergeo.Euclidean())
+    randomise_biases(layer)
     x = torch.randn(4, 5)
     torch.testing.assert_close(layer(x), torch.nn.functional.linear(x, layer.weight, layer.bias))
 
@@ -59,6 +61,7 @@ def test_euclidean_is_nn_linear() -> None:
 def test_gradcheck_float64() -> None:
     ball = hypergeo.PoincareBall(c=0.7, learnable=True)
     layer = MobiusLinear(3, 2, ball).double()
+    randomise_biases(layer)
     x = random_points(ball, 4, 3, dtype=torch.float64).requires_grad_()
     params = (layer.weight, layer.bias, ball.raw_c)
 
