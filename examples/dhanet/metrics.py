@@ -123,8 +123,9 @@ def chamfer_distance(pred_verts: Tensor, gt_points: Tensor) -> Tensor:
     _check_cloud(pred_verts, "pred_verts")
     _check_cloud(gt_points, "gt_points")
     _same_batch(pred_verts, gt_points, "pred_verts", "gt_points")
-    d2 = torch.cdist(pred_verts, gt_points, compute_mode="donot_use_mm_for_euclid_dist") ** 2
-    return d2.amin(2).mean(1) + d2.amin(1).mean(1)
+    d = torch.cdist(pred_verts, gt_points, compute_mode="donot_use_mm_for_euclid_dist")
+    # min of the squares = square of the min (rounding is monotone): only the minima squared
+    return d.amin(2).square().mean(1) + d.amin(1).square().mean(1)
 
 
 def _bbox(verts: Tensor, faces: Tensor) -> tuple[Tensor, Tensor]:

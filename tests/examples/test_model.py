@@ -14,6 +14,7 @@ from examples.dhanet.models import (
     DHANetConfig,
     HandHead,
     ImageEncoder,
+    OffsetDecoder,
     ResNet18,
     VectorHead,
     load_pretrained,
@@ -178,7 +179,7 @@ def test_variant_forward_backward(variant: str, image: torch.Tensor) -> None:
             assert torch.isfinite(p.grad).all(), name
     if variant != "baseline":
         assert model.hand_refine is not None
-        dec = model.hand_refine.decoder.net[-1]
+        dec = model.hand_refine.decoder.out
         assert dec.weight.grad.abs().sum() > 0  # the refinement receives a gradient
         space = "Euclidean" if variant.endswith("eu") else "PoincareBall"
         assert type(model.hand_refine.manifold).__name__ == space
@@ -189,7 +190,7 @@ def test_refined_joints_follow_vertices(image: torch.Tensor) -> None:
     torch.manual_seed(0)
     model = DHANet(DHANetConfig(variant="dhgc-h", **SMALL)).eval()
     assert model.hand_refine is not None
-    torch.nn.init.normal_(model.hand_refine.decoder.net[-1].bias, std=1.0)
+    torch.nn.init.normal_(model.hand_refine.decoder.out.bias, std=1.0)
     with torch.no_grad():
         out = model(image)
     shift = out.hand_verts - out.hand_verts_init
@@ -206,7 +207,7 @@ def test_stages_freeze_the_other_branch(image: torch.Tensor) -> None:
     model.train()
     assert not any(p.requires_grad for p in model.hand_head.parameters())
     assert all(p.requires_grad for p in model.atlas.parameters())
-    assert not model.hand_refine.decoder.net[1].training  # frozen batch norm stays in eval
+    assert not model.hand_refine.decoder.bn1.training  # frozen batch norm stays in eval
     model.set_stage("hand")
     assert not any(p.requires_grad for p in model.obj_encoder.parameters())
     assert all(p.requires_grad for p in model.hand_head.parameters())
@@ -222,3 +223,27 @@ def test_config_errors() -> None:
         DHANetConfig(curvature=-1.0)
     with pytest.raises(ValueError, match="image"):
         DHANet(DHANetConfig(variant="baseline", **SMALL))(torch.randn(3, 64, 64))
+
+
+def test_offset_decoder_is_the_per_vertex_mlp_on_the_concatenation() -> None:
+    # the split first layer equals one 1x1 convolution on [g_i, f, v_i / r] (float64)
+    torch.manual_seed(0)
+    G, F, n = 5, 7, 11
+    dec = OffsetDecoder(G, F, coord_scale=100.0, offset_scale=10.0).double().train()
+    torch.nn.init.normal_(dec.out.weight)
+    verts = 50 * torch.randn(3, n, 3, dtype=torch.float64)
+    g, f = torch.randn(3, n, G, dtype=torch.float64), torch.randn(3, F, dtype=torch.float64)
+    W1 = torch.cat([dec.vert_in.weight[:, :G], dec.feat_in.weight, dec.vert_in.weight[:, G:]], 1)
+    x = torch.cat([g, f.unsqueeze(1).expand(-1, n, -1), verts / 100.0], -1).transpose(1, 2)
+    h = torch.nn.functional.conv1d(x, W1.unsqueeze(-1), dec.vert_in.bias)
+    h = torch.relu(
+        torch.nn.functional.batch_norm(h, None, None, dec.bn1.weight, dec.bn1.bias, True)
+    )
+    h = torch.nn.functional.conv1d(h, dec.hidden.weight.unsqueeze(-1), dec.hidden.bias)
+    h = torch.relu(
+        torch.nn.functional.batch_norm(h, None, None, dec.bn2.weight, dec.bn2.bias, True)
+    )
+    ref = 10.0 * torch.nn.functional.conv1d(h, dec.out.weight.unsqueeze(-1), dec.out.bias)
+    refined, offsets = dec(verts, g, f)
+    torch.testing.assert_close(offsets, ref.transpose(1, 2), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(refined, verts + offsets, rtol=0, atol=0)

@@ -57,7 +57,11 @@ class DHANetConfig:
         mesh_dim: DHGC output size (64: 778x64 and 642x64 mesh features).
         ihgc_dim: IHGC output size (32).
         shallow_dim, deep_dim: channels of the projected image maps (32 and 64).
-        coord_scale: mm per unit when vertices enter the first DHGC (100 mm -> O(1) radii).
+        graph_scale: mm per tangent unit when the vertices enter the first DHGC as
+            ``exp_0(v / graph_scale)`` (400: the 185 mm hand spans tangent norms <= 0.46, so
+            the first Möbius layer, which stretches 3-d tangents about 2.7x into 64-d,
+            starts at radii <= tanh(1.3) = 0.86 instead of at the boundary).
+        coord_scale: mm per unit of the vertex coordinates the offset decoder reads (100).
         offset_scale: mm per unit of the refinement offsets (10).
         mano: path of an official MANO pickle (``MANO_RIGHT.pkl``) for the hand layer, or
             None for the bundled procedural hand.
@@ -73,6 +77,7 @@ class DHANetConfig:
     ihgc_dim: int = 32
     shallow_dim: int = 32
     deep_dim: int = 64
+    graph_scale: float = 400.0
     coord_scale: float = 100.0
     offset_scale: float = 10.0
     mano: str | None = None
@@ -80,6 +85,11 @@ class DHANetConfig:
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
             raise ValueError(f"variant: expected one of {sorted(VARIANTS)}, got {self.variant!r}")
+        for name in ("graph_scale", "coord_scale", "offset_scale"):
+            if not float(getattr(self, name)) > 0:
+                raise ValueError(
+                    f"{name}: expected a positive length in mm, got {getattr(self, name)}"
+                )
         for name in ("width", "k", "ncomps", "mesh_dim", "ihgc_dim"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {getattr(self, name)}")
@@ -146,7 +156,7 @@ class MeshRefiner(nn.Module):
     """One branch's refinement: 2 x DHGC on the initial mesh, optional IHGC, offset decoder.
 
     .. math::
-        h = \\mathrm{DHGC}_2(\\mathrm{DHGC}_1(\\exp_0(v / r))), \\quad
+        h = \\mathrm{DHGC}_2(\\mathrm{DHGC}_1(\\exp_0(v / r_g))), \\quad
         g = \\mathrm{IHGC}(h, F_{s}, F_{d}, F_{d'}) \\text{ or } \\log_0(h), \\quad
         v' = v + \\mathrm{OffsetDecoder}(g, f, v)
 
@@ -162,7 +172,7 @@ class MeshRefiner(nn.Module):
             )
         else:
             self.manifold = hypergeo.Euclidean()
-        self.coord_scale = cfg.coord_scale
+        self.graph_scale = cfg.graph_scale
         self.dhgc1 = hypergeo.nn.DHGC(3, cfg.mesh_dim, k=cfg.k, manifold=self.manifold)
         self.dhgc2 = hypergeo.nn.DHGC(cfg.mesh_dim, cfg.mesh_dim, k=cfg.k, manifold=self.manifold)
         self.ihgc: nn.Module | None = None
@@ -189,7 +199,7 @@ class MeshRefiner(nn.Module):
         deep_other: Tensor | None = None,
     ) -> Tensor:
         """Refined vertices ``(B, N, 3)`` mm from the initial ``verts (B, N, 3)`` mm."""
-        x = self.manifold.expmap0(verts / self.coord_scale)
+        x = self.manifold.expmap0(verts / self.graph_scale)
         h = self.dhgc2(self.dhgc1(x))
         if self.ihgc is not None:
             g = self.ihgc(h, shallow, deep_self, deep_other)

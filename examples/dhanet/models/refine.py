@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor, nn
 
 
 class OffsetDecoder(nn.Module):
-    r"""Per-vertex 1x1-conv MLP predicting a 3-D offset that refines an initial mesh.
+    r"""Per-vertex MLP predicting a 3-D offset that refines an initial mesh.
 
     .. math::
         v_i' = v_i + s\,\mathrm{MLP}([g_i, f, v_i / r]), \qquad
@@ -16,10 +18,16 @@ class OffsetDecoder(nn.Module):
     where ``g_i`` is the per-vertex feature (IHGC's 32-d output, or the DHGC features
     mapped to the tangent space at 0), ``f`` the 512-d global image feature, ``v_i`` the
     initial vertex (mm) divided by ``r`` (``coord_scale``), and ``s`` (``offset_scale``) mm.
-    It is AtlasNet's decoder pattern (1x1 convs with batch norm on a per-vertex
+    It is AtlasNet's decoder pattern (shared per-vertex layers with batch norm on a per-vertex
     concatenation with the global feature), so the refinement is "the decoder" the paper
     names; the last layer starts at zero so the refined mesh equals the initial one at
     initialisation, matching the paper's start from a trained baseline.
+
+    The first layer's weight is split by columns, ``W [g_i, f, v_i/r] = W_v [g_i, v_i/r] +
+    W_f f``: the global part is one product per image instead of one per vertex (the same
+    function, ``N`` times less work on the 512 columns), and every layer is a matrix product
+    on channels-last rows (``nn.Linear``) rather than a 1x1 ``Conv1d``. Batch norm normalises
+    each channel over all ``B N`` vertices, as ``BatchNorm1d`` on ``(B, C, N)`` does.
 
     Args:
         vert_dim: size G of the per-vertex feature.
@@ -43,24 +51,26 @@ class OffsetDecoder(nn.Module):
         b = vert_dim + feat_dim + 3
         self.vert_dim, self.feat_dim = vert_dim, feat_dim
         self.coord_scale, self.offset_scale = float(coord_scale), float(offset_scale)
-        self.net = nn.Sequential(
-            nn.Conv1d(b, b // 2, 1),
-            nn.BatchNorm1d(b // 2),
-            nn.ReLU(inplace=True),
-            nn.Conv1d(b // 2, b // 4, 1),
-            nn.BatchNorm1d(b // 4),
-            nn.ReLU(inplace=True),
-            nn.Conv1d(b // 4, 3, 1),
-        )
+        self.vert_in = nn.Linear(vert_dim + 3, b // 2)
+        self.feat_in = nn.Linear(feat_dim, b // 2, bias=False)
+        self.bn1 = nn.BatchNorm1d(b // 2)
+        self.hidden = nn.Linear(b // 2, b // 4)
+        self.bn2 = nn.BatchNorm1d(b // 4)
+        self.out = nn.Linear(b // 4, 3)
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
-        """Default init, then a zero last layer (the refinement starts as the identity)."""
-        for m in self.net:
-            if hasattr(m, "reset_parameters"):
-                m.reset_parameters()
-        nn.init.zeros_(self.net[-1].weight)
-        nn.init.zeros_(self.net[-1].bias)
+        """``nn.Linear``'s init of the full first layer (fan-in ``G + F + 3``, split by
+        columns), default init elsewhere, then a zero last layer (the refinement starts as
+        the identity)."""
+        bound = 1.0 / math.sqrt(self.vert_dim + self.feat_dim + 3)
+        for lin in (self.vert_in, self.feat_in):
+            nn.init.uniform_(lin.weight, -bound, bound)
+        nn.init.uniform_(self.vert_in.bias, -bound, bound)
+        for m in (self.bn1, self.hidden, self.bn2):
+            m.reset_parameters()
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
 
     def extra_repr(self) -> str:
         return (
@@ -77,8 +87,9 @@ class OffsetDecoder(nn.Module):
             )
         if feat.shape != (b, self.feat_dim):
             raise ValueError(f"feat: expected {(b, self.feat_dim)}, got {tuple(feat.shape)}")
-        x = torch.cat(
-            [vert_feat, feat.unsqueeze(1).expand(-1, n, -1), verts / self.coord_scale], dim=-1
-        )
-        offsets = self.offset_scale * self.net(x.transpose(1, 2)).transpose(1, 2)
+        x = self.vert_in(torch.cat([vert_feat, verts / self.coord_scale], dim=-1))
+        x = x + self.feat_in(feat).unsqueeze(1)  # (B, N, b/2)
+        x = torch.relu(self.bn1(x.flatten(0, 1)))
+        x = torch.relu(self.bn2(self.hidden(x)))
+        offsets = self.offset_scale * self.out(x).view(b, n, 3)
         return verts + offsets, offsets
