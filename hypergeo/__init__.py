@@ -6,7 +6,7 @@ Poincaré-ball operations (:mod:`hypergeo.poincare`), manifold objects
 """
 
 from . import nn, optim
-from .graph import KNN, knn, knn_gather, knn_graph
+from .graph import KNN, knn, knn_gather, knn_graph, knn_indices
 from .manifolds import Euclidean, Manifold, PoincareBall, poincare
 
 __version__ = "0.1.0"
@@ -20,6 +20,7 @@ __all__ = [
     "knn",
     "knn_gather",
     "knn_graph",
+    "knn_indices",
     "nn",
     "optim",
     "poincare",

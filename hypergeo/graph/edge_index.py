@@ -94,7 +94,7 @@ def knn_graph(
         valid = torch.zeros(G, n_max, dtype=torch.bool, device=x.device)
         valid[sorted_batch, local] = True
         cs = None if c is None else c.detach()
-        idx, dn = search(padded, padded, k_eff, cs, not loop, y_valid=valid)
+        idx, dn, _ = search(padded, padded, k_eff, cs, not loop, y_valid=valid)
         dist = neighbour_dist(padded, padded, idx, cs, dn)
         dist = dist.masked_fill(~_gather_flat(valid.unsqueeze(-1), idx).squeeze(-1), inf)
         idx, dist = sort_neighbours(idx, dist)

@@ -59,7 +59,8 @@ def _check_k(k: object) -> int:
 
 
 def _check_finite(t: Tensor, name: str) -> None:
-    if t.numel() and not bool(torch.isfinite(t).all()):
+    # aminmax propagates NaN and sees +-inf: one read pass, no boolean temporary
+    if t.numel() and not bool(torch.isfinite(torch.stack(torch.aminmax(t))).all()):
         raise ValueError(
             f"{name} must contain only finite values, got non-finite entries in a "
             f"tensor of shape {tuple(t.shape)}"
@@ -95,6 +96,60 @@ def sort_neighbours(idx: Tensor, dist: Tensor) -> tuple[Tensor, Tensor]:
     """Order each row of ``(..., k)`` neighbours by increasing distance."""
     dist, perm = dist.sort(dim=-1)
     return idx.gather(-1, perm), dist
+
+
+class _Query(NamedTuple):
+    """A validated search: flattened batch, work-dtype points, curvature and options."""
+
+    x: Tensor
+    y: Tensor
+    c: Tensor | None
+    cs: Tensor | None
+    k: int
+    n: int
+    batch: torch.Size
+    exclude_self: bool
+    chunk_size: int | None
+
+
+def _prepare(
+    x: Tensor,
+    k: int,
+    y: Tensor | None,
+    manifold: PoincareBall | Euclidean,
+    exclude_self: bool,
+    chunk_size: int | None,
+) -> _Query:
+    """Validate the arguments of :func:`knn` / :func:`knn_indices` and flatten the batch."""
+    P._check_point_sets(x, x if y is None else y, "x", "y")
+    k = _check_k(k)
+    if chunk_size is not None:
+        chunk_size = _check_k(chunk_size)
+    c = _curvature(manifold, x)
+    y_ = x if y is None else y
+    if y_.dtype != x.dtype or y_.device != x.device:
+        raise ValueError(
+            f"x and y must share dtype and device, got {x.dtype} on {x.device} and {y_.dtype} "
+            f"on {y_.device}"
+        )
+    N, M, D = x.shape[-2], y_.shape[-2], x.shape[-1]
+    available = M - int(bool(exclude_self))
+    if k > available:
+        extra = " (M - 1 with exclude_self=True)" if exclude_self else ""
+        raise ValueError(
+            f"k must be at most the number of candidates {available}{extra}, got k={k} for x "
+            f"shape {tuple(x.shape)} and y shape {tuple(y_.shape)}"
+        )
+    _check_finite(x, "x")
+    if y is not None:
+        _check_finite(y, "y")
+    batch = torch.broadcast_shapes(x.shape[:-2], y_.shape[:-2])
+    B = math.prod(batch)
+    work = _work_dtype(x.dtype)
+    xf = x.to(work).expand(*batch, N, D).reshape(B, N, D)
+    yf = xf if y is None else y.to(work).expand(*batch, M, D).reshape(B, M, D)
+    cs = None if c is None else c.detach()
+    return _Query(xf, yf, c, cs, k, N, batch, bool(exclude_self), chunk_size)
 
 
 def knn(
@@ -144,36 +199,46 @@ def knn(
         >>> idx.shape, bool((dist[..., 1:] >= dist[..., :-1]).all())
         (torch.Size([2, 100, 16]), True)
     """
-    P._check_point_sets(x, x if y is None else y, "x", "y")
-    k = _check_k(k)
-    if chunk_size is not None:
-        chunk_size = _check_k(chunk_size)
-    c = _curvature(manifold, x)
-    y_ = x if y is None else y
-    if y_.dtype != x.dtype or y_.device != x.device:
-        raise ValueError(
-            f"x and y must share dtype and device, got {x.dtype} on {x.device} and {y_.dtype} "
-            f"on {y_.device}"
-        )
-    N, M, D = x.shape[-2], y_.shape[-2], x.shape[-1]
-    available = M - int(bool(exclude_self))
-    if k > available:
-        extra = " (M - 1 with exclude_self=True)" if exclude_self else ""
-        raise ValueError(
-            f"k must be at most the number of candidates {available}{extra}, got k={k} for x "
-            f"shape {tuple(x.shape)} and y shape {tuple(y_.shape)}"
-        )
-    _check_finite(x, "x")
-    if y is not None:
-        _check_finite(y, "y")
-    batch = torch.broadcast_shapes(x.shape[:-2], y_.shape[:-2])
-    B = math.prod(batch)
-    work = _work_dtype(x.dtype)
-    xf = x.to(work).expand(*batch, N, D).reshape(B, N, D)
-    yf = xf if y is None else y.to(work).expand(*batch, M, D).reshape(B, M, D)
+    q = _prepare(x, k, y, manifold, exclude_self, chunk_size)
     with torch.no_grad():
-        cs = None if c is None else c.detach()
-        idx, dn = search(xf.detach(), yf.detach(), k, cs, bool(exclude_self), chunk_size)
-    dist = neighbour_dist(xf, yf, idx, c, dn)
+        idx, dn, _ = search(q.x.detach(), q.y.detach(), q.k, q.cs, q.exclude_self, q.chunk_size)
+    dist = neighbour_dist(q.x, q.y, idx, q.c, dn)
     idx, dist = sort_neighbours(idx, dist)
-    return KNN(idx.view(*batch, N, k), dist.to(x.dtype).view(*batch, N, k))
+    return KNN(idx.view(*q.batch, q.n, q.k), dist.to(x.dtype).view(*q.batch, q.n, q.k))
+
+
+def knn_indices(
+    x: Tensor,
+    k: int,
+    y: Tensor | None = None,
+    *,
+    manifold: PoincareBall | Euclidean,
+    exclude_self: bool = False,
+    chunk_size: int | None = None,
+    sort: bool = True,
+) -> Tensor:
+    r"""The neighbour indices of :func:`knn` alone: ``idx[i] = argmin-k_j d(x_i, y_j)``.
+
+    The same exact, certified search, without the distances: nothing is differentiable
+    (indices never are), so no autograd graph is built and no ``asinh`` is evaluated; what a
+    graph layer needs to build its neighbourhoods. ``sort=True`` orders each row by
+    increasing distance (by the exact ranking score, which increases with it), ``False``
+    leaves the rows in no particular order (a set, e.g. for a midpoint).
+
+    Args and validation as :func:`knn`. Returns ``idx`` int64 ``(..., N, k)``.
+
+    Example:
+        >>> import torch, hypergeo
+        >>> ball = hypergeo.PoincareBall(c=1.0)
+        >>> x = ball.expmap0(0.5 * torch.randn(2, 100, 8))
+        >>> idx = hypergeo.knn_indices(x, 16, manifold=ball)
+        >>> bool((idx == hypergeo.knn(x, 16, manifold=ball).idx).all())
+        True
+    """
+    q = _prepare(x, k, y, manifold, exclude_self, chunk_size)
+    with torch.no_grad():
+        idx, _, t = search(q.x.detach(), q.y.detach(), q.k, q.cs, q.exclude_self, q.chunk_size)
+        if sort:
+            t, perm = t.sort(dim=-1)
+            idx = idx.gather(-1, perm)
+    return idx.view(*q.batch, q.n, q.k)

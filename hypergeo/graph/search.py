@@ -108,8 +108,9 @@ def search(
     exclude_self: bool,
     chunk_size: int | None = None,
     y_valid: Tensor | None = None,
-) -> tuple[Tensor, Tensor]:
-    """The ``k`` nearest ``y`` of each ``x``: ``(idx, |x - y_idx|)``, both ``(B, N, k)``.
+) -> tuple[Tensor, Tensor, Tensor]:
+    """The ``k`` nearest ``y`` of each ``x``: ``(idx, |x - y_idx|, t)``, all ``(B, N, k)``, with
+    ``t`` the exact ranking scores (increasing with the distance for a fixed query).
 
     ``x: (B, N, D)``, ``y: (B, M, D)`` detached, ``c`` a detached 0-d tensor or ``None``
     (flat); ``exclude_self`` masks ``j == i``; ``y_valid: (B, M)`` bool marks the real points
@@ -126,6 +127,7 @@ def search(
     inf = float("inf")
     out = torch.empty(B, N, k, dtype=torch.int64, device=x.device)
     out_dn = torch.empty(B, N, k, dtype=x.dtype, device=x.device)
+    out_t = torch.empty(B, N, k, dtype=x.dtype, device=x.device)
     width = max(M, kk)
     bb = max(1, min(B, BLOCK_ELEMS // max(1, width * (chunk_size or N or 1))))
     rows = chunk_size or max(1, BLOCK_ELEMS // max(1, bb * width))
@@ -147,13 +149,14 @@ def search(
             tk, pos = t.topk(k, dim=-1, largest=False, sorted=False)
             out[b0:b1, r0:r1] = cand.gather(-1, pos)
             out_dn[b0:b1, r0:r1] = dn.gather(-1, pos)
+            out_t[b0:b1, r0:r1] = tk
             if kk < available:
                 # every point left out has t >= its lb >= the largest candidate lb
                 ok = tk.amax(dim=-1) * (1 + 8 * ops.u) <= lbk.amax(dim=-1)
                 if not bool(ok.all()):
                     bl, il = (~ok).nonzero(as_tuple=True)
-                    exhaustive(ops, bl + b0, il + r0, k, out, out_dn)
-    return out, out_dn
+                    exhaustive(ops, bl + b0, il + r0, k, (out, out_dn, out_t))
+    return out, out_dn, out_t
 
 
 def _candidate_norms(x: Tensor, y: Tensor, cand: Tensor) -> Tensor:
@@ -175,12 +178,16 @@ def _candidate_norms(x: Tensor, y: Tensor, cand: Tensor) -> Tensor:
     return out.view(b, n, kk)
 
 
-def exhaustive(ops: Operands, b: Tensor, i: Tensor, k: int, out: Tensor, out_dn: Tensor) -> None:
-    """Exact kNN of the rows ``(b, i)`` against all ``M`` points from direct differences.
+def exhaustive(
+    ops: Operands, b: Tensor, i: Tensor, k: int, outs: tuple[Tensor, Tensor, Tensor]
+) -> None:
+    """Exact kNN of the rows ``(b, i)`` against all ``M`` points from direct differences,
+    written into ``outs = (idx, |x - y_idx|, t)``.
 
     Rows are grouped by batch element and blocked to ``BLOCK_ELEMS`` scores.
     """
     inf = float("inf")
+    out, out_dn, out_t = outs
     M = ops.y.shape[1]
     step = max(1, BLOCK_ELEMS // max(1, M))
     for bb in torch.unique(b).tolist():
@@ -195,6 +202,7 @@ def exhaustive(ops: Operands, b: Tensor, i: Tensor, k: int, out: Tensor, out_dn:
                 t[mine, iq[mine]] = inf
             if ops.invalid is not None:
                 t = t.masked_fill(ops.invalid[bb].view(1, M), inf)
-            pos = smallest_k(t, k)[1]
+            tk, pos = smallest_k(t, k)
             out[bb, iq] = pos
             out_dn[bb, iq] = dn.gather(-1, pos)
+            out_t[bb, iq] = tk

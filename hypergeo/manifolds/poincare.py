@@ -273,8 +273,9 @@ def _mobius_matvec(M: Tensor, x: Tensor, c: Tensor) -> Tensor:
     xn = _norm(x)
     mxn = _norm(mx)
     sx = sqrt_c * xn
-    out = torch.tanh(mxn / xn * _artanh(sx)) * mx / (mxn * sqrt_c)
-    return _project(out, c)
+    # s|out| = tanh(...): the projection to rmax folded into the per-row scalar
+    t = torch.tanh(mxn / xn * _artanh(sx)).clamp_max(_max_radius(x.dtype))
+    return t / (mxn * sqrt_c) * mx
 
 
 def _linear(M: Tensor, x: Tensor) -> Tensor:

@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 
 from ..graph import knn_gather
+from ..manifolds import poincare as P
 
 
 def _tiny(dtype: torch.dtype) -> float:
@@ -55,9 +56,24 @@ def exp0_add_log0(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     ``<u, b>`` (``|w|^2 = alpha^2 |u|^2 + 2 alpha <u, b> + |b|^2``), so the kernel costs a few
     full-size passes forward and backward. Where ``y`` nearly cancels ``b`` (the expanded
     ``|w|^2`` loses more than ``64 eps`` of ``den``, or ``|w|^2 < S / 64`` with ``S`` its
-    terms' sum) the tensor is evaluated from the explicit ``w`` instead
-    (:func:`_exp0_add_log0_explicit`). ``u: (..., D)``, ``b: (D,)`` ``-> (..., D)``.
+    terms' sum) the tensor is evaluated from the explicit ``w`` instead.
+    ``u: (..., D)``, ``b: (D,)`` ``-> (..., D)``.
     """
+    return _exp0_add(u, b, c, log=True)
+
+
+def exp0_add(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
+    r"""``exp_0(u) (+) b``, projected, by the per-row scalars of :func:`exp0_add_log0`.
+
+    The Möbius linear layer ``W (x) x (+) b = exp_0(W log_0 x) (+) b`` with ``u = W log_0 x``.
+    ``u: (..., D)``, ``b: (D,)`` ``-> (..., D)`` points of the ball.
+    """
+    return _exp0_add(u, b, c, log=False)
+
+
+def _exp0_add(u: Tensor, b: Tensor, c: Tensor, log: bool, explicit: bool | None = None) -> Tensor:
+    """:func:`exp0_add_log0` (``log``) or :func:`exp0_add`; ``explicit`` forces (True) or
+    forbids (False) the explicit ``w``, ``None`` decides by the cancellation guard."""
     eps = torch.finfo(u.dtype).eps
     s = c.sqrt()
     su, Ly, alpha = _exp0_scalars(u, s)
@@ -68,34 +84,25 @@ def exp0_add_log0(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     ub = (u @ b).unsqueeze(-1)  # <u, b>
     yy, yb = alpha * alpha * u2, alpha * ub
     w2 = (yy + 2 * yb + b2).clamp_min(0.0)
-    den = (Ly * Lb + c * w2).clamp_min(torch.finfo(u.dtype).tiny)
     S = yy + 2 * yb.abs() + b2
-    if not bool(((c * S <= 8 * den) & (64 * w2 >= S)).all()):
-        return _exp0_add_log0_explicit(u, b, c)
-    Pw, Pu = Ly / den, c * w2 * alpha / den  # z = Pw w + Pu u
-    z2 = Pw * Pw * w2 + 2 * Pw * Pu * (alpha * u2 + ub) + Pu * Pu * u2
-    f = _log0_factor(z2, Ly * Lb, den, s)
-    # f z = f Pw (alpha u + b) + f Pu u
-    return torch.addcmul((f * Pw) * b, f * (Pw * alpha + Pu), u)
-
-
-def _exp0_add_log0_explicit(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
-    """:func:`exp0_add_log0` from the explicit ``w = y + b`` (accurate when ``y ~ -b``)."""
-    eps = torch.finfo(u.dtype).eps
-    s = c.sqrt()
-    su, Ly, alpha = _exp0_scalars(u, s)
-    sb = s * torch.linalg.vector_norm(b)
-    Lb = (1 - sb).clamp_min(eps / 2) * (1 + sb)
-    w = torch.addcmul(b, alpha, u)  # y + b
-    w2 = (w * w).sum(dim=-1, keepdim=True)
+    if explicit is None:  # y nearly cancels b: |w|^2 from the explicit w (one more pass)
+        explicit = not bool(((c * S <= 8 * (Ly * Lb + c * w2)) & (64 * w2 >= S)).all())
+    w = torch.addcmul(b, alpha, u) if explicit else None  # y + b
+    if w is not None:
+        w2 = (w * w).sum(dim=-1, keepdim=True)
     den = (Ly * Lb + c * w2).clamp_min(torch.finfo(u.dtype).tiny)
-    Pw, Pu = Ly / den, c * w2 * alpha / den
-    # |z|^2 from the scalars (a small |z| from cancellation only enters artanh(r)/r ~ 1 + r^2/3,
-    # so its relative error does not matter)
-    u2 = su * su / c
-    z2 = Pw * Pw * w2 + 2 * Pw * Pu * (alpha * u2 + (u @ b).unsqueeze(-1)) + Pu * Pu * u2
-    f = _log0_factor(z2, Ly * Lb, den, s)
-    return torch.addcmul((Pw * f) * w, Pu * f, u)
+    Pw, Pu = Ly / den, c * w2 * alpha / den  # z = Pw w + Pu u
+    # |z|^2 from the scalars (where cancellation makes |z| small, it only enters
+    # artanh(r)/r ~ 1 + r^2/3 or a projection factor of 1, so its relative error is harmless)
+    z2 = Pw * Pw * w2 + 2 * Pw * Pu * (alpha * u2 + ub) + Pu * Pu * u2
+    if log:
+        g = _log0_factor(z2, Ly * Lb, den, s)
+        if w is not None:
+            return torch.addcmul((Pw * g) * w, Pu * g, u)
+        # g z = g Pw (alpha u + b) + g Pu u
+        return torch.addcmul((g * Pw) * b, g * (Pw * alpha + Pu), u)
+    z = torch.addcmul(Pw * w, Pu, u) if w is not None else torch.addcmul(Pw * b, Pw * alpha + Pu, u)
+    return P._project(z, c)  # from the computed norm, so rounding cannot leave the ball
 
 
 def neighbour_sum(values: Tensor, idx: Tensor, weights: Tensor | None) -> Tensor:

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import torch
 from torch import Tensor, nn
 
-from ..graph import knn
+from ..graph import knn_indices
 from ..manifolds import Manifold
 from ._checks import check_features, check_manifold, check_positive_int
 from .activation import HypAct
@@ -93,8 +92,7 @@ class DHGC(nn.Module):
                 f"k must be <= the number of points N = {x.shape[-2]} of x (shape "
                 f"{tuple(x.shape)}), got k={self.k}"
             )
-        with torch.no_grad():
-            return knn(x.detach(), self.k, manifold=self.manifold).idx
+        return knn_indices(x.detach(), self.k, manifold=self.manifold, sort=False)
 
     def forward(self, x: Tensor, idx: Tensor | None = None, mask: Tensor | None = None) -> Tensor:
         """Convolve points ``x: (B, N, in_dim)``; ``idx``/``mask`` give a fixed graph."""

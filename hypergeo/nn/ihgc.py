@@ -7,7 +7,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-from ..graph import knn, knn_gather
+from ..graph import knn_gather, knn_indices
 from ..manifolds import Manifold, PoincareBall
 from ._checks import check_feature_map, check_features, check_manifold, check_positive_int
 from ._fused import exp0_add_log0
@@ -124,13 +124,14 @@ class IHGC(nn.Module):
         ``manifold.expmap0`` of them."""
         return clip_features(proj(_pixels(fmap)), self.clip_r)
 
-    def _knn(self, queries: Tensor, points: Tensor, name: str) -> Tensor:
+    def _knn(self, queries: Tensor, points: Tensor, name: str, sort: bool = True) -> Tensor:
         if self.k > points.shape[-2]:
             raise ValueError(
                 f"k must be <= the number of {name} points ({points.shape[-2]}), got k={self.k}"
             )
-        with torch.no_grad():
-            return knn(queries.detach(), self.k, points.detach(), manifold=self.manifold).idx
+        return knn_indices(
+            queries.detach(), self.k, points.detach(), manifold=self.manifold, sort=sort
+        )
 
     def forward(self, mesh: Tensor, shallow: Tensor, deep_hand: Tensor, deep_obj: Tensor) -> Tensor:
         """Attend from each vertex over its mesh / image neighbourhoods; ``-> (B, N, out_dim)``."""
@@ -163,7 +164,8 @@ class IHGC(nn.Module):
         idx_f1 = self._knn(mesh, mesh, "mesh")
         with torch.no_grad():  # the searches need the points, not their gradients
             idx_f2 = self._knn(mesh, M.expmap0(ts), "shallow")
-            idx_q = self._knn(mesh, M.expmap0(tq), "deep_hand")
+            # the k attention rows are averaged: the order of Q does not matter
+            idx_q = self._knn(mesh, M.expmap0(tq), "deep_hand", sort=False)
             idx_k = self._knn(mesh, M.expmap0(to), "deep_obj")
 
         # V = W (x) Cat_beta(f1, f2) (+) b = exp_0(r (W1 log f1 + W2 log f2)) (+) b: the two

@@ -7,9 +7,10 @@ import math
 import torch
 from torch import Tensor, nn
 
-from ..manifolds import Manifold
+from ..manifolds import Manifold, PoincareBall
 from ..optim.parameter import ManifoldParameter
 from ._checks import check_features, check_manifold, check_positive_int
+from ._fused import exp0_add
 
 __all__ = ["MobiusLinear"]
 
@@ -66,9 +67,15 @@ class MobiusLinear(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         """Apply ``W (x) x (+) b`` to points ``x: (..., in_features)``."""
         check_features(x, "x", self.in_features, min_ndim=1, what="")
-        h = self.manifold.mobius_matvec(self.weight, x)
+        M = self.manifold
+        if isinstance(M, PoincareBall) and self.bias is not None:
+            # exp_0(W log_0 x) (+) b on per-row scalars (the same maths as mobius_matvec then
+            # mobius_add, in a few full-size passes)
+            u = torch.nn.functional.linear(M.logmap0(x), self.weight)
+            return exp0_add(u, M.project(self.bias), M._curv(u))
+        h = M.mobius_matvec(self.weight, x)
         if self.bias is not None:
-            h = self.manifold.mobius_add(h, self.manifold.project(self.bias))
+            h = M.mobius_add(h, M.project(self.bias))
         return h
 
     def __repr__(self) -> str:

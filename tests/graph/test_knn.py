@@ -423,3 +423,26 @@ def test_distances_agree_with_geoopt(c: float) -> None:
     # geoopt's Möbius form cancels for close pairs (1e-8 relative here, hypergeo 4e-16 against
     # the oracle), hence the looser tolerance of this cross-check
     torch.testing.assert_close(res.dist, ref, rtol=1e-6, atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["ball-c1", "euclidean"])
+@pytest.mark.parametrize("exclude_self", [False, True])
+def test_knn_indices_are_knns_indices_without_a_graph(name, exclude_self) -> None:
+    manifold = PoincareBall(c=1.0) if name == "ball-c1" else Euclidean()
+    g = torch.Generator().manual_seed(3)
+    x = manifold.expmap0(0.6 * torch.randn(3, 90, 7, generator=g)).requires_grad_()
+    y = manifold.expmap0(0.6 * torch.randn(1, 130, 7, generator=g))  # broadcast batch
+    for yy in (None, y):
+        ex = exclude_self and yy is None
+        ref = knn(x, 9, yy, manifold=manifold, exclude_self=ex).idx
+        got = hypergeo.knn_indices(x, 9, yy, manifold=manifold, exclude_self=ex)
+        assert got.dtype == torch.int64 and not got.requires_grad and got.grad_fn is None
+        assert torch.equal(got, ref)  # same order: by increasing distance
+        loose = hypergeo.knn_indices(x, 9, yy, manifold=manifold, exclude_self=ex, sort=False)
+        assert torch.equal(loose.sort(-1).values, ref.sort(-1).values)
+    with pytest.raises(ValueError, match="k must be at most"):
+        hypergeo.knn_indices(x, 91, manifold=manifold)
+    bad = x.detach().clone()
+    bad[0, 0, 0] = float("nan")
+    with pytest.raises(ValueError, match="finite"):
+        hypergeo.knn_indices(bad, 3, manifold=manifold)

@@ -163,16 +163,35 @@ def test_exp0_add_log0_is_accurate_for_nearly_opposite_points() -> None:
 
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 @pytest.mark.parametrize("scale", [1e-3, 0.5, 3.0])
-def test_exp0_add_log0_scalar_and_explicit_forms_agree(dtype, scale) -> None:
-    from hypergeo.nn._fused import _exp0_add_log0_explicit
+@pytest.mark.parametrize("log", [True, False])
+def test_exp0_add_scalar_and_explicit_forms_agree(dtype, scale, log) -> None:
+    import hypergeo.nn._fused as F
 
     ball = hypergeo.PoincareBall(c=0.7)
     u = (scale * torch.randn(4, 30, 8, dtype=dtype)).requires_grad_()
     b = random_points(ball, 8, scale=1.0, dtype=dtype)
     c = torch.tensor(0.7, dtype=dtype)
-    got, ref = exp0_add_log0(u, b, c), _exp0_add_log0_explicit(u, b, c)
+    got = F._exp0_add(u, b, c, log, explicit=False)
+    ref = F._exp0_add(u, b, c, log, explicit=True)
     tol = TOL[dtype] * max(1.0, float(ref.detach().abs().max()))
     torch.testing.assert_close(got, ref, rtol=tol, atol=tol)
     (g1,) = torch.autograd.grad(got.square().sum(), u)
     (g2,) = torch.autograd.grad(ref.square().sum(), u)
     torch.testing.assert_close(g1, g2, rtol=50 * tol, atol=50 * tol)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+@pytest.mark.parametrize("scale", [0.0, 1e-3, 0.5, 1.5, 30.0])
+def test_exp0_add_equals_composition(dtype, scale) -> None:
+    from hypergeo.nn._fused import exp0_add
+
+    ball = hypergeo.PoincareBall(c=0.7)
+    u = (scale * torch.randn(3, 5, 6, dtype=dtype)).requires_grad_()
+    b = random_points(ball, 6, scale=1.0, dtype=dtype)
+    got = exp0_add(u, b, torch.tensor(0.7, dtype=dtype))
+    ref = ball.mobius_add(ball.expmap0(u.detach().double()), b.double()).to(dtype)
+    torch.testing.assert_close(got.detach(), ref, rtol=TOL[dtype], atol=TOL[dtype])
+    # projected to 1 - eps of the radius, up to the rounding of the norm
+    assert bool((0.7**0.5 * got.detach().norm(dim=-1) <= 1).all())
+    got.sum().backward()
+    assert torch.isfinite(u.grad).all()
