@@ -1,9 +1,11 @@
 """Training-step time per image, DHANet variants vs the baseline, in one process.
 
-Run: ``python -m pytest benchmarks/bench_dhanet.py --benchmark-enable -q -s``. Each
+Run: ``python -m pytest benchmarks/bench_dhanet.py --benchmark-enable -q -s`` (one torch
+thread unless ``HYPERGEO_BENCH_THREADS`` says otherwise, see ``conftest.py``). Each
 benchmark times one full training step (forward, the paper's losses, backward,
 RiemannianAdam step) on a fixed batch; the last test prints the ratio of every variant's
-median step to the baseline's at the same size (target for DHANet: <= 1.3x). Two sizes:
+median step to the baseline's at the same size (target for DHANet: <= 1.3x) and of each
+hyperbolic variant to its Euclidean twin (the cost of the geometry alone). Two sizes:
 ``cpu`` (width 16, 128x128, batch 8: what the quick run trains) and ``paper`` (ResNet-18,
 256x256, batch 4: the paper's network, a small batch to fit the benchmark's time).
 """
@@ -69,9 +71,16 @@ def test_ratio_to_baseline(benchmark: Any) -> None:
     if not MEDIANS:
         pytest.skip("benchmarks disabled (run with --benchmark-enable)")
     benchmark.pedantic(lambda: None, rounds=1, iterations=1)
-    lines = ["", "| size | variant | ms / image | ratio to baseline |", "|---|---|---|---|"]
+    lines = [
+        "",
+        "| size | variant | ms / image | ratio to baseline | H / EU |",
+        "|---|---|---|---|---|",
+    ]
     for (size, variant), t in sorted(MEDIANS.items()):
         base = MEDIANS.get((size, "baseline"))
         ratio = f"{t / base:.2f}x" if base else "-"
-        lines.append(f"| {size} | {variant} | {1000 * t / SIZES[size]['batch']:.1f} | {ratio} |")
+        twin = MEDIANS.get((size, variant[:-2] + "eu")) if variant.endswith("-h") else None
+        h_eu = f"{t / twin:.2f}x" if twin else ""
+        ms = 1000 * t / SIZES[size]["batch"]
+        lines.append(f"| {size} | {variant} | {ms:.1f} | {ratio} | {h_eu} |")
     print("\n".join(lines))

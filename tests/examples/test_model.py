@@ -247,3 +247,18 @@ def test_offset_decoder_is_the_per_vertex_mlp_on_the_concatenation() -> None:
     refined, offsets = dec(verts, g, f)
     torch.testing.assert_close(offsets, ref.transpose(1, 2), rtol=1e-12, atol=1e-12)
     torch.testing.assert_close(refined, verts + offsets, rtol=0, atol=0)
+
+
+def test_first_dhgc_starts_well_inside_the_ball(image: torch.Tensor) -> None:
+    # graph_scale and the origin bias keep the 3 -> 64 Möbius layer off the boundary at init
+    torch.manual_seed(0)
+    model = DHANet(DHANetConfig(variant="dhgc-h", **SMALL)).eval()
+    seen: list[torch.Tensor] = []
+    assert model.hand_refine is not None and model.obj_refine is not None
+    for refine in (model.hand_refine, model.obj_refine):
+        refine.dhgc1.linear.register_forward_hook(lambda m, i, o: seen.append(o.detach()))
+    with torch.no_grad():
+        model(image)
+    assert len(seen) == 2
+    for out in seen:
+        assert float(out.norm(dim=-1).max()) < 0.95

@@ -134,3 +134,9 @@ def test_bad_inputs() -> None:
         MobiusLinear(3, 2, ball)(torch.zeros(4, 5))
     with pytest.raises(ValueError, match="act"):
         HypAct(3, ball)  # type: ignore[arg-type]
+
+
+def test_bias_starts_at_the_origin() -> None:
+    for manifold in (hypergeo.PoincareBall(c=0.7), hypergeo.Euclidean()):
+        layer = MobiusLinear(3, 64, manifold)
+        assert torch.equal(layer.bias.detach(), torch.zeros(64))
