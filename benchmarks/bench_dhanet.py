@@ -4,8 +4,9 @@ Run: ``python -m pytest benchmarks/bench_dhanet.py --benchmark-enable -q -s`` (o
 thread unless ``HYPERGEO_BENCH_THREADS`` says otherwise, see ``conftest.py``). Each
 benchmark times one full training step (forward, the paper's losses, backward,
 RiemannianAdam step) on a fixed batch; the last test prints the ratio of every variant's
-median step to the baseline's at the same size (target for DHANet: <= 1.3x) and of each
-hyperbolic variant to its Euclidean twin (the cost of the geometry alone). Two sizes:
+median (and minimum) step to the baseline's at the same size (target for DHANet: <= 1.3x)
+and of each hyperbolic variant to its Euclidean twin (the cost of the geometry alone). Five
+rounds after a warm-up; on a shared machine compare the two ratios. Two sizes:
 ``cpu`` (width 16, 128x128, batch 8: what the quick run trains) and ``paper`` (ResNet-18,
 256x256, batch 4: the paper's network, a small batch to fit the benchmark's time).
 """
@@ -27,7 +28,7 @@ SIZES = {
     "paper": {"width": 64, "image": 256, "batch": 4, "k": 16},
 }
 VARIANTS = ("baseline", "dhgc-eu", "dhgc-h", "dhgc-ihgc-eu", "dhgc-ihgc-h")
-MEDIANS: dict[tuple[str, str], float] = {}
+STATS: dict[tuple[str, str], tuple[float, float]] = {}  # (min, median) seconds
 
 
 def _batch(size: dict[str, int]) -> dict[str, Any]:
@@ -58,29 +59,34 @@ def test_train_step(benchmark: Any, variant: str, size: str) -> None:
         return float(loss.detach())
 
     benchmark.group = f"train step, {size}: width {s['width']}, {s['image']}px, B={s['batch']}"
-    rounds = 3 if size == "cpu" else 2
-    benchmark.pedantic(step, rounds=rounds, iterations=1, warmup_rounds=1)
+    benchmark.pedantic(step, rounds=5, iterations=1, warmup_rounds=1)
     if benchmark.stats is not None:
-        median = benchmark.stats.stats.median
-        MEDIANS[(size, variant)] = median
-        benchmark.extra_info["ms_per_image"] = 1000 * median / s["batch"]
+        st = benchmark.stats.stats
+        STATS[(size, variant)] = (st.min, st.median)
+        benchmark.extra_info["ms_per_image"] = 1000 * st.median / s["batch"]
 
 
 def test_ratio_to_baseline(benchmark: Any) -> None:
-    """Print per-image step times and the ratio to the baseline (run after the others)."""
-    if not MEDIANS:
+    """Print per-image step times and the ratios to the baseline and to the Euclidean twin
+    (run after the others), from the medians and from the minima of the rounds."""
+    if not STATS:
         pytest.skip("benchmarks disabled (run with --benchmark-enable)")
     benchmark.pedantic(lambda: None, rounds=1, iterations=1)
     lines = [
         "",
-        "| size | variant | ms / image | ratio to baseline | H / EU |",
+        "| size | variant | ms / image (median) | ratio to baseline (median / min) "
+        "| H / EU (median / min) |",
         "|---|---|---|---|---|",
     ]
-    for (size, variant), t in sorted(MEDIANS.items()):
-        base = MEDIANS.get((size, "baseline"))
-        ratio = f"{t / base:.2f}x" if base else "-"
-        twin = MEDIANS.get((size, variant[:-2] + "eu")) if variant.endswith("-h") else None
-        h_eu = f"{t / twin:.2f}x" if twin else ""
-        ms = 1000 * t / SIZES[size]["batch"]
-        lines.append(f"| {size} | {variant} | {ms:.1f} | {ratio} | {h_eu} |")
+
+    def ratio(a: tuple[float, float], b: tuple[float, float] | None) -> str:
+        return f"{a[1] / b[1]:.2f}x / {a[0] / b[0]:.2f}x" if b else ""
+
+    for (size, variant), st in sorted(STATS.items()):
+        twin = STATS.get((size, variant[:-1] + "eu")) if variant.endswith("-h") else None
+        ms = 1000 * st[1] / SIZES[size]["batch"]
+        lines.append(
+            f"| {size} | {variant} | {ms:.1f} | {ratio(st, STATS.get((size, 'baseline')))} "
+            f"| {ratio(st, twin)} |"
+        )
     print("\n".join(lines))

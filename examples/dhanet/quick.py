@@ -1,14 +1,18 @@
 """``python -m examples.dhanet quick``: the one-command run on a small synthetic set.
 
-Generates the synthetic set if absent (``generate-data``; 400 frames whose wrist rotations
-are bounded by :data:`MAX_WRIST_ANGLE` degrees, an easier distribution than the uniform
-rotations ``generate-data`` writes by default), trains the baseline and DHANet
-(``dhgc-ihgc-h``) briefly with the same data, seed, steps and a CPU-sized encoder, evaluates
-both on the test split and prints the paper-layout table, the hand error of the mean-hand
-predictor (the level a model that learns nothing about the hand reaches) and where the
-pictures are. With the defaults it takes about 5 minutes on an idle 2-core CPU (under 10 on
-a busy one); the numbers are a smoke test of the pipeline, not a reproduction of the paper
-(see ``docs/dhanet.md``).
+Generates the synthetic set if absent (``generate-data``; 2000 frames, 1600 / 200 / 200
+train / val / test, whose wrist rotations are bounded by :data:`MAX_WRIST_ANGLE` degrees, an
+easier distribution than the uniform rotations ``generate-data`` writes by default), keeps
+every decoded frame in memory (:class:`~examples.dhanet.train.CachedDataset`), trains the
+baseline with a CPU-sized encoder (6 epochs, peak lr 2e-3 after 50 warm-up steps, cosine
+decay, object terms weighted :data:`OBJECT_LOSS_WEIGHT`), then DHANet (``dhgc-ihgc-h``)
+initialised from the trained baseline as the paper does and fine-tuned briefly (1 epoch over
+640 frames at peak lr 2e-4, cosine), evaluates both on the test split and prints the
+paper-layout table, the scores of the constant mean-hand / mean-object predictors (the level
+a model that learns nothing from the image reaches) and where the pictures are. With the
+defaults both models score clearly below those references in about 6 minutes on the
+shared 2-core CPU; the numbers are a small-scale check of the pipeline, not a reproduction
+of the paper (see ``docs/dhanet.md``).
 """
 
 from __future__ import annotations
@@ -24,18 +28,22 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import Dataset, Subset
 
 from .evaluate import evaluate_model, format_table, write_report
 from .icosphere import icosphere
+from .losses import LossWeights
 from .metrics import chamfer_distance, mean_joint_error
 from .models import VARIANT_LABELS, DHANetConfig
 from .models.checkpoint import model_from_checkpoint
-from .train import TrainConfig, build_dataset, fit, schedule
+from .train import DECAYS, CachedDataset, TrainConfig, build_dataset, fit, schedule
 
 #: wrist-rotation bound (degrees) of the quick set: an easier distribution than the default
 #: uniform rotations of ``generate-data``, so that a few minutes of CPU training can learn
 MAX_WRIST_ANGLE = 45.0
+SPLITS = ("train", "val", "test")
+#: weight of the object terms in the quick run (the hand terms keep the paper's 0.167)
+OBJECT_LOSS_WEIGHT = 0.0167
 
 
 def count_frames(root: Path) -> int:
@@ -142,22 +150,38 @@ def train_and_evaluate(
     max_train: int | None = None,
     progress: bool = True,
     num_render: int = 3,
+    decay: str = "constant",
+    warmup_steps: int = 0,
+    init_from: str | Path | None = None,
+    splits: dict[str, Dataset] | None = None,
+    loss_weights: LossWeights | None = None,
 ) -> dict[str, Any]:
     """Train ``variant`` jointly for ``epochs`` on ``data``'s train split (validating on val),
     evaluate ``best.pt`` on test and write the report to ``out/eval``; return the report
-    plus the training time."""
+    plus the training time.
+
+    ``decay`` and ``warmup_steps`` shape the rate (see :class:`~examples.dhanet.train.Stage`),
+    ``init_from`` is a checkpoint whose matching weights start the model (DHANet from a
+    trained baseline, as the paper does), ``loss_weights`` replaces the paper's weights,
+    ``max_train`` keeps the first frames of the train split, and ``splits`` (``train``,
+    ``val``, ``test`` data sets, e.g. cached ones shared by several runs) replaces reading
+    them from ``data``."""
     cfg = TrainConfig(
         out=str(out),
         model=DHANetConfig(variant=variant, width=width, k=k).as_dict(),
-        stages=[asdict(s) for s in schedule("joint", [epochs], lr)],
+        stages=[asdict(s) for s in schedule("joint", [epochs], lr, decay, warmup_steps)],
         batch_size=batch_size,
         image_size=image_size,
         seed=seed,
         progress=progress,
+        init_from=str(init_from) if init_from is not None else None,
+        loss_weights=(loss_weights or LossWeights()).as_dict(),
     )
-    train_set = build_dataset("synthetic", data, "train", False, max_train, seed)
-    val_set = build_dataset("synthetic", data, "val", False, None, seed)
-    test_set = build_dataset("synthetic", data, "test", False, None, seed)
+    if splits is None:
+        splits = {s: build_dataset("synthetic", data, s, False, None, seed) for s in SPLITS}
+    train_set, val_set, test_set = (splits[s] for s in SPLITS)
+    if max_train is not None and max_train < len(train_set):  # type: ignore[arg-type]
+        train_set = Subset(train_set, range(max_train))
     torch.manual_seed(seed)
     t0 = time.perf_counter()
     fit(cfg, train_set, val_set)
@@ -182,17 +206,52 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--data",
         default=None,
-        help="synthetic set folder (default data/synthetic_quick_wrist<max-wrist-angle>)",
+        help="synthetic set folder (default data/synthetic_quick_wrist<max-wrist-angle>, "
+        "with _seed<seed> appended for seeds other than 0)",
     )
     parser.add_argument("--out", default="runs/quick", help="runs, tables and pictures")
-    parser.add_argument("--num", type=int, default=400, help="frames to generate (all splits)")
-    parser.add_argument("--epochs", type=int, default=4)
+    parser.add_argument(
+        "--num", type=int, default=2000, help="frames to generate (all splits, 80/10/10 %%)"
+    )
+    parser.add_argument("--epochs", type=int, default=6, help="epochs of the baseline")
     parser.add_argument("--width", type=int, default=16, help="ResNet width (64 = paper)")
     parser.add_argument("--image-size", type=int, default=128, help="network input (256 = paper)")
     parser.add_argument("--k", type=int, default=8)
     parser.add_argument("--batch-size", type=int, default=16)
     parser.add_argument(
-        "--lr", type=float, default=1e-3, help="higher than the paper's 1e-4 for the short run"
+        "--lr", type=float, default=2e-3, help="peak rate (higher than the paper's 1e-4)"
+    )
+    parser.add_argument(
+        "--decay",
+        choices=DECAYS,
+        default="cosine",
+        help="rate decay within each run (constant = the paper's)",
+    )
+    parser.add_argument("--warmup-steps", type=int, default=50, help="linear warm-up steps")
+    parser.add_argument(
+        "--refine-epochs",
+        type=int,
+        default=1,
+        help="epochs of the other variants when they start from the trained baseline",
+    )
+    parser.add_argument(
+        "--refine-frames",
+        type=int,
+        default=640,
+        help="train frames of the variants that start from the baseline (0: all)",
+    )
+    parser.add_argument("--refine-lr", type=float, default=2e-4, help="peak rate of those variants")
+    parser.add_argument(
+        "--from-scratch",
+        action="store_true",
+        help="train every variant from scratch with the baseline's schedule instead of "
+        "initialising the others from the baseline trained first (the paper's practice)",
+    )
+    parser.add_argument(
+        "--object-loss-weight",
+        type=float,
+        default=OBJECT_LOSS_WEIGHT,
+        help="weight of the three object terms (the paper's is 0.167, as every term)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
@@ -210,41 +269,75 @@ def run(args: argparse.Namespace) -> str:
     """Entry point of ``python -m examples.dhanet quick``."""
     t0 = time.perf_counter()
     torch.set_num_threads(max(1, torch.get_num_threads()))
-    data = Path(args.data or f"data/synthetic_quick_wrist{args.max_wrist_angle:g}")
+    seed_tag = f"_seed{args.seed}" if args.seed else ""  # the set is drawn from the seed too
+    data = Path(args.data or f"data/synthetic_quick_wrist{args.max_wrist_angle:g}{seed_tag}")
     out = Path(args.out)
+    variants = args.variants.split(",")
+    for v in variants:
+        if v not in VARIANT_LABELS:
+            raise ValueError(f"variants: expected names from {sorted(VARIANT_LABELS)}, got {v!r}")
     ensure_synthetic(data, args.num, args.seed, args.image_size, args.max_wrist_angle)
     gen_s = time.perf_counter() - t0
-    ref_train = build_dataset("synthetic", data, "train")
-    ref_test = build_dataset("synthetic", data, "test")
-    mean_mm, mean_mm2 = mean_hand_error(ref_train, ref_test), mean_object_error(ref_train, ref_test)
+    # every split read once and kept in memory: both trainings, validation and evaluation
+    # reuse the decoded frames (the reference predictors' pass fills the caches)
+    splits: dict[str, Dataset] = {
+        s: CachedDataset(build_dataset("synthetic", data, s, False, None, args.seed))
+        for s in SPLITS
+    }
+    mean_mm = mean_hand_error(splits["train"], splits["test"])
+    mean_mm2 = mean_object_error(splits["train"], splits["test"])
+    init = "baseline" in variants and not args.from_scratch
+    order = sorted(variants, key=lambda v: v != "baseline") if init else variants
+    w = args.object_loss_weight
+    weights = LossWeights(obj_chamfer=w, obj_trans=w, obj_scale=w)
     rows, times = [], {}
-    for variant in args.variants.split(","):
+    for variant in order:
         print(f"== {variant} ({VARIANT_LABELS[variant]})", flush=True)
+        refine = init and variant != "baseline"
         rep = train_and_evaluate(
             variant,
             data,
             out / variant,
             seed=args.seed,
-            epochs=args.epochs,
+            epochs=args.refine_epochs if refine else args.epochs,
             width=args.width,
             image_size=args.image_size,
             k=args.k,
             batch_size=args.batch_size,
-            lr=args.lr,
+            lr=args.refine_lr if refine else args.lr,
+            max_train=(args.refine_frames or None) if refine else None,
             progress=not args.no_progress,
+            decay=args.decay,
+            warmup_steps=0 if refine else args.warmup_steps,
+            init_from=out / "baseline" / "best.pt" if refine else None,
+            splits=splits,
+            loss_weights=weights,
         )
         rows.append((VARIANT_LABELS[variant], rep["summary"]))
         times[variant] = rep["train_seconds"]
     table = format_table(rows)
     total = time.perf_counter() - t0
+    n_train = len(splits["train"])  # type: ignore[arg-type]
+    recipe = (
+        f"{'baseline' if init else 'each variant'} {args.epochs} epochs over {n_train} train "
+        f"frames at peak lr {args.lr:g} ({args.decay}, {args.warmup_steps} warm-up steps), "
+        f"object loss terms weighted {w:g}"
+    )
+    if init and len(order) > 1:
+        recipe += (
+            f"; {', '.join(order[1:])} initialised from the trained baseline (as the paper), "
+            f"then {args.refine_epochs} epoch(s) over "
+            f"{min(args.refine_frames or n_train, n_train)} frames at peak lr "
+            f"{args.refine_lr:g} ({args.decay})"
+        )
     text = (
         f"{table}\n\nreference (constant predictors that ignore the image): the mean training "
         f"hand gives a hand error of {mean_mm:.1f} mm, a sphere of the mean object size at "
         f"the mean object position an object error of {mean_mm2:.1f} mm^2; a model that "
         f"learns from the image must score below them.\n"
         f"synthetic test split of {data} (wrist rotations up to {args.max_wrist_angle:g} deg); "
-        f"width {args.width}, {args.image_size}x{args.image_size} input, {args.epochs} epochs, "
-        f"batch {args.batch_size}, lr {args.lr:g}, seed {args.seed}.\n"
+        f"width {args.width}, {args.image_size}x{args.image_size} input, batch "
+        f"{args.batch_size}, seed {args.seed}; {recipe}.\n"
         f"generation {gen_s:.0f} s, training "
         + ", ".join(f"{v} {s:.0f} s" for v, s in times.items())
         + f", total {total:.0f} s\n"
@@ -258,12 +351,13 @@ def run(args: argparse.Namespace) -> str:
                 "mean_hand_error_mm": mean_mm,
                 "mean_object_error_mm2": mean_mm2,
                 "seconds": total,
+                "recipe": {k: v for k, v in vars(args).items() if not callable(v)},
             },
             indent=1,
         )
     )
     print("\n" + text)
-    for variant in args.variants.split(","):
+    for variant in order:
         print(
             f"pictures: {out / variant / 'eval' / 'renders'}  "
             f"meshes: {out / variant / 'eval' / 'meshes'}"

@@ -3,7 +3,9 @@
 Schedules (paper, Sec. "Training details"): ``obman`` trains the object branch for 100 epochs
 at 1e-4, then the hand branch for 100 epochs at 1e-4 with the object branch frozen (Hasson et
 al.'s strategy); ``real`` (HO-3D, FHB-) trains both branches jointly for 300 epochs at 1e-4,
-then 300 more at 1e-5. ``--epochs`` overrides the epochs per stage (e.g. ``--epochs 2,2``).
+then 300 more at 1e-5. ``--epochs`` overrides the epochs per stage (e.g. ``--epochs 2,2``);
+``--decay cosine|step`` and ``--warmup-steps N`` shape the rate within each stage (the
+paper's is constant).
 The optimiser is :class:`hypergeo.optim.RiemannianAdam` (plain Adam on Euclidean
 parameters). Multi-process training: ``torchrun --nproc_per_node N -m examples.dhanet train
 ...`` (DDP; gloo on CPU, nccl on GPU; a DistributedSampler shards each epoch).
@@ -24,7 +26,7 @@ import math
 import os
 import random
 from collections.abc import Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,18 +49,49 @@ DATASETS = ("synthetic", "obman", "ho3d", "fhb")
 SHOWN = ("loss", "hand_joints", "hand_verts", "obj_chamfer", "obj_trans")
 
 
+#: learning-rate decays of a stage (see :meth:`Stage.lr_at`)
+DECAYS = ("constant", "cosine", "step")
+
+
 @dataclass(frozen=True)
 class Stage:
-    """One training stage: which branch (``joint``, ``object``, ``hand``), epochs, rate."""
+    """One training stage: which branch (``joint``, ``object``, ``hand``), epochs, rate, and
+    the rate's schedule within the stage: ``warmup_steps`` of linear warm-up, then ``decay``
+    (``constant``; ``cosine`` to 0 at the stage's last step; ``step``: x0.1 for the last
+    third of the stage's steps). The defaults (constant, no warm-up) are the paper's."""
 
     branch: str
     epochs: int
     lr: float
+    decay: str = "constant"
+    warmup_steps: int = 0
+
+    def __post_init__(self) -> None:
+        if self.decay not in DECAYS:
+            raise ValueError(f"decay: expected one of {DECAYS}, got {self.decay!r}")
+        if self.warmup_steps < 0:
+            raise ValueError(f"warmup_steps: expected >= 0, got {self.warmup_steps}")
 
     @property
     def loss_terms(self) -> str:
         """Loss terms of the stage: object terms only while training the object branch."""
         return "object" if self.branch == "object" else "all"
+
+    def lr_at(self, step: int, total: int) -> float:
+        """Rate of the stage's 0-based ``step`` out of ``total`` steps (all epochs):
+        ``lr * min(1, (step + 1) / (warmup_steps + 1)) * decay(step / total)`` with
+        ``decay(t)`` = 1 (constant), ``(1 + cos(pi t)) / 2`` (cosine) or 1 for ``t < 2/3``
+        and 0.1 after (step). A function of the position only, so a resumed run continues
+        the same rates."""
+        warm = min(1.0, (step + 1) / (self.warmup_steps + 1))
+        t = min(max(step / max(total, 1), 0.0), 1.0)
+        if self.decay == "cosine":
+            factor = 0.5 * (1.0 + math.cos(math.pi * t))
+        elif self.decay == "step":
+            factor = 1.0 if t < 2.0 / 3.0 else 0.1
+        else:
+            factor = 1.0
+        return self.lr * warm * factor
 
 
 PRESETS: dict[str, tuple[Stage, ...]] = {
@@ -69,10 +102,15 @@ PRESETS: dict[str, tuple[Stage, ...]] = {
 
 
 def schedule(
-    preset: str, epochs: Sequence[int] | None = None, lr: float | None = None
+    preset: str,
+    epochs: Sequence[int] | None = None,
+    lr: float | None = None,
+    decay: str | None = None,
+    warmup_steps: int | None = None,
 ) -> list[Stage]:
-    """The stages of ``preset``, epochs per stage replaced by ``epochs`` and the rates scaled
-    so that the first stage uses ``lr`` (later stages keep their ratio to the first)."""
+    """The stages of ``preset``, epochs per stage replaced by ``epochs``, the rates scaled
+    so that the first stage uses ``lr`` (later stages keep their ratio to the first), and,
+    when given, every stage's ``decay`` and ``warmup_steps`` (see :class:`Stage`)."""
     if preset not in PRESETS:
         raise ValueError(f"schedule: expected one of {sorted(PRESETS)}, got {preset!r}")
     stages = list(PRESETS[preset])
@@ -82,10 +120,14 @@ def schedule(
                 f"epochs: expected {len(stages)} non-negative epoch counts for {preset!r}, "
                 f"got {list(epochs)}"
             )
-        stages = [Stage(s.branch, int(e), s.lr) for s, e in zip(stages, epochs, strict=True)]
+        stages = [replace(s, epochs=int(e)) for s, e in zip(stages, epochs, strict=True)]
     if lr is not None:
         ratio = lr / stages[0].lr
-        stages = [Stage(s.branch, s.epochs, s.lr * ratio) for s in stages]
+        stages = [replace(s, lr=s.lr * ratio) for s in stages]
+    if decay is not None:
+        stages = [replace(s, decay=decay) for s in stages]
+    if warmup_steps is not None:
+        stages = [replace(s, warmup_steps=int(warmup_steps)) for s in stages]
     return stages
 
 
@@ -196,6 +238,31 @@ def build_dataset(
         raise ValueError(f"dataset: expected one of {DATASETS}, got {name!r}")
     aug = data.AugmentConfig() if augment else None
     return classes[name](root, split, augment=aug, max_samples=max_samples, seed=seed)
+
+
+class CachedDataset(Dataset):
+    """``base`` with every sample kept in memory after its first read (decoding a JPEG and
+    an object mesh costs more than a small CPU model's step on it). Only for data sets
+    without augmentation (a cached sample never changes) and loaders without worker
+    processes (each worker would fill its own copy).
+
+    Args:
+        base: the data set to wrap (``augment`` off).
+    """
+
+    def __init__(self, base: Dataset) -> None:
+        if getattr(base, "augment", None):
+            raise ValueError("base: a CachedDataset needs a data set without augmentation")
+        self.base = base
+        self.cache: dict[int, dict[str, Any]] = {}
+
+    def __len__(self) -> int:
+        return len(self.base)  # type: ignore[arg-type]
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        if index not in self.cache:
+            self.cache[index] = self.base[index]
+        return self.cache[index]
 
 
 def collate_fn(samples: list[dict[str, Any]]) -> dict[str, Any]:
@@ -383,7 +450,8 @@ def fit(
     best = math.inf
     if resume:
         ckpt = load_checkpoint(out / "last.pt", map_location="cpu")
-        if ckpt["model_config"] != cfg.model or ckpt["train"]["stages"] != cfg.stages:
+        stored = [asdict(Stage(**s)) for s in ckpt["train"]["stages"]]
+        if ckpt["model_config"] != cfg.model or stored != [asdict(s) for s in stages]:
             raise ValueError(
                 f"resume: {out / 'last.pt'} was written for model {ckpt['model_config']} and "
                 f"stages {ckpt['train']['stages']}, not {cfg.model} / {cfg.stages}"
@@ -435,6 +503,7 @@ def fit(
                 persistent_workers=False,
             )
             steps_total = len(sampler) // per_rank
+            stage_steps = steps_total * stage.epochs
             bar = None
             if rank == 0 and cfg.progress:
                 from tqdm import tqdm
@@ -449,6 +518,9 @@ def fit(
             running: dict[str, float] = {}
             net.train()
             for count, batch in enumerate(loader, start=1):
+                lr_now = stage.lr_at(pos["epoch"] * steps_total + pos["step_in_epoch"], stage_steps)
+                for group in opt.param_groups:
+                    group["lr"] = lr_now
                 batch = to_device(batch, device)
                 result = net(prepare_image(batch["image"], cfg.image_size))
                 loss, parts = dhanet_loss(result, batch, weights, stage.loss_terms)
@@ -476,7 +548,7 @@ def fit(
                             "step": pos["global_step"],
                             "stage": pos["stage"],
                             "epoch": pos["epoch"],
-                            "lr": stage.lr,
+                            "lr": lr_now,
                             **vals,
                         }
                     )
@@ -631,6 +703,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="first-stage learning rate (later stages keep the preset's ratio)",
     )
+    parser.add_argument(
+        "--decay",
+        choices=DECAYS,
+        default="constant",
+        help="learning-rate decay within each stage (constant = the paper's)",
+    )
+    parser.add_argument(
+        "--warmup-steps", type=int, default=0, help="linear warm-up steps at each stage start"
+    )
     parser.add_argument("--batch-size", type=int, default=32, help="global batch size")
     parser.add_argument("--workers", type=int, default=0, help="data loader workers per rank")
     parser.add_argument("--seed", type=int, default=0)
@@ -664,7 +745,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def config_from_args(args: argparse.Namespace) -> TrainConfig:
     """A :class:`TrainConfig` from parsed ``train`` flags."""
     epochs = [int(e) for e in args.epochs.split(",")] if args.epochs else None
-    stages = schedule(args.schedule, epochs, args.lr)
+    stages = schedule(args.schedule, epochs, args.lr, args.decay, args.warmup_steps)
     model = DHANetConfig(
         variant=args.variant,
         width=args.width,

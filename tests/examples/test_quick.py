@@ -1,15 +1,18 @@
 """The quick run's pieces: the bounded wrist rotation of its easier synthetic set, the
-mean-hand and mean-object reference predictors, and the consistency of the hand targets
-with the model."""
+mean-hand and mean-object reference predictors, the consistency of the hand targets with
+the model; the whole ``quick`` command on tiny settings, and ``demo`` on its checkpoint."""
 
 from __future__ import annotations
 
+import argparse
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from examples.dhanet import demo
 from examples.dhanet.data import SyntheticDataset, collate
 from examples.dhanet.data.io import load_pickle
 from examples.dhanet.generate import generate
@@ -17,7 +20,8 @@ from examples.dhanet.grasp import random_rotation
 from examples.dhanet.icosphere import icosphere
 from examples.dhanet.metrics import mean_joint_error
 from examples.dhanet.models import DHANet, DHANetConfig
-from examples.dhanet.quick import mean_hand_error, mean_object_error
+from examples.dhanet.models.checkpoint import load_checkpoint
+from examples.dhanet.quick import add_arguments, mean_hand_error, mean_object_error, run
 
 SIZE = 64
 
@@ -116,3 +120,74 @@ def test_hand_targets_are_in_the_model_frame(tiny_set: Path) -> None:
     assert float(mean_joint_error(out.joints, batch["hand_joints3d"]).max()) < 3.0
     assert float((out.verts - batch["hand_verts3d"]).norm(dim=-1).mean()) < 3.0
     assert float(mean_joint_error(out0.joints, batch["hand_joints3d"]).mean()) > 20.0
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, str]:
+    """The whole ``quick`` command on tiny settings: 10 frames at 128 px (8 train, 1 val,
+    1 test), both variants, one epoch each (DHANet from the baseline, as the default)."""
+    root = tmp_path_factory.mktemp("quick_e2e")
+    data, out = root / "data", root / "runs"
+    generate(data, 10, seed=0, image_size=128, progress=False, max_wrist_angle=45.0)
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(
+        [
+            *("--data", str(data), "--out", str(out), "--num", "10", "--epochs", "1"),
+            *("--batch-size", "4", "--warmup-steps", "1", "--refine-frames", "0"),
+            "--no-progress",
+        ]
+    )
+    before = torch.get_num_threads()
+    try:
+        text = run(args)
+    finally:
+        torch.set_num_threads(before)
+    return data, out, text
+
+
+def test_quick_command_writes_the_table_summary_and_renders(
+    quick_run: tuple[Path, Path, str],
+) -> None:
+    data, out, text = quick_run
+    assert "Baseline" in text and "Baseline+1+2(H)" in text and "mean training hand" in text
+    assert (out / "table.txt").read_text() == text
+    summary = json.loads((out / "summary.json").read_text())
+    assert [label for label, _ in summary["rows"]] == ["Baseline", "Baseline+1+2(H)"]
+    train, test = SyntheticDataset(data, "train"), SyntheticDataset(data, "test")
+    assert summary["mean_hand_error_mm"] == pytest.approx(mean_hand_error(train, test))
+    assert summary["mean_object_error_mm2"] == pytest.approx(mean_object_error(train, test))
+    assert summary["recipe"]["decay"] == "cosine"
+    for variant in ("baseline", "dhgc-ihgc-h"):
+        assert (out / variant / "best.pt").is_file()
+        assert list((out / variant / "eval" / "renders").glob("*.png"))
+        assert list((out / variant / "eval" / "meshes").glob("*.obj"))
+    # DHANet started from the trained baseline: its run records the checkpoint
+    state = load_checkpoint(out / "dhgc-ihgc-h" / "best.pt")
+    assert state["train"]["init_from"] == str(out / "baseline" / "best.pt")
+    assert state["train"]["stages"][0]["decay"] == "cosine"
+
+
+def test_demo_writes_meshes_and_picture(quick_run: tuple[Path, Path, str], tmp_path: Path) -> None:
+    data, out, _ = quick_run
+    image = sorted((data / "train" / "rgb").glob("*.jpg"))[0]
+    parser = argparse.ArgumentParser()
+    demo.add_arguments(parser)
+    args = parser.parse_args(
+        [
+            *("--checkpoint", str(out / "dhgc-ihgc-h" / "best.pt"), "--image", str(image)),
+            *("--out", str(tmp_path / "demo"), "--device", "cpu"),
+        ]
+    )
+    result = demo.run(args)
+    assert [Path(m).name for m in result["meshes"]] == [
+        f"{image.stem}_hand.obj",
+        f"{image.stem}_object.obj",
+    ]
+    for m in result["meshes"]:
+        lines = Path(m).read_text().splitlines()
+        assert sum(line.startswith("v ") for line in lines) in (778, 642)
+        assert any(line.startswith("f ") for line in lines)
+    assert Path(result["png"]).is_file() and Path(result["png"]).stat().st_size > 0
+    with pytest.raises(FileNotFoundError, match="image"):
+        demo.run(parser.parse_args(["--checkpoint", args.checkpoint, "--image", str(tmp_path)]))

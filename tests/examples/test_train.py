@@ -21,7 +21,7 @@ from examples.dhanet.hand import HandLayer, load_bundled_hand
 from examples.dhanet.losses import dhanet_loss
 from examples.dhanet.models import DHANet, DHANetConfig
 from examples.dhanet.models.checkpoint import load_checkpoint, save_checkpoint
-from examples.dhanet.train import TrainConfig, fit, make_optimizer, schedule
+from examples.dhanet.train import CachedDataset, Stage, TrainConfig, fit, make_optimizer, schedule
 
 IMAGE = 64
 SMALL = {"width": 8, "k": 4}
@@ -232,3 +232,69 @@ def test_torchrun_two_processes_end_with_identical_weights(tmp_path: Path) -> No
     assert len(ckpt["rng"]) == 2  # one RNG state per rank
     rows = _rows(tmp_path / "log.csv")
     assert [r["step"] for r in rows] == ["1", "2"]
+
+
+def test_stage_rates_warm_up_and_decay() -> None:
+    const = Stage("joint", 2, 1e-3)
+    assert [const.lr_at(i, 10) for i in (0, 5, 9)] == [1e-3] * 3
+    warm = Stage("joint", 2, 1e-3, warmup_steps=3)
+    assert [warm.lr_at(i, 10) for i in range(5)] == pytest.approx(
+        [2.5e-4, 5e-4, 7.5e-4, 1e-3, 1e-3]
+    )
+    cos = Stage("joint", 2, 1e-3, decay="cosine")
+    assert cos.lr_at(0, 10) == pytest.approx(1e-3)
+    assert cos.lr_at(5, 10) == pytest.approx(5e-4)
+    assert cos.lr_at(9, 10) == pytest.approx(1e-3 * 0.5 * (1 + np.cos(np.pi * 0.9)))
+    step = Stage("joint", 2, 1e-3, decay="step")
+    assert [step.lr_at(i, 9) for i in (0, 5, 6, 8)] == pytest.approx([1e-3, 1e-3, 1e-4, 1e-4])
+    with pytest.raises(ValueError, match="decay"):
+        Stage("joint", 1, 1e-3, decay="linear")
+    with pytest.raises(ValueError, match="warmup_steps"):
+        Stage("joint", 1, 1e-3, warmup_steps=-1)
+    stages = schedule("real", [2, 2], 1e-3, "cosine", 4)
+    assert [(s.decay, s.warmup_steps) for s in stages] == [("cosine", 4)] * 2
+    assert [s.lr for s in stages] == pytest.approx([1e-3, 1e-4])
+    assert [(s.decay, s.warmup_steps) for s in schedule("obman")] == [("constant", 0)] * 2
+
+
+def test_fit_applies_the_stage_rates_per_step(tmp_path: Path) -> None:
+    stage = Stage("joint", 2, 1e-3, decay="cosine", warmup_steps=1)
+    cfg = make_config(tmp_path, variant="baseline", stages=[asdict(stage)])
+    fit(cfg, TinyDataset(4), None)  # 2 steps per epoch, 4 in all
+    with (tmp_path / "log.csv").open() as f:
+        lrs = [float(r["lr"]) for r in csv.DictReader(f)]
+    assert lrs == pytest.approx([stage.lr_at(i, 4) for i in range(4)])
+    assert lrs[0] == pytest.approx(5e-4)  # warm-up 1 of 2, cosine at t = 0
+    assert lrs[1] == pytest.approx(1e-3 * 0.5 * (1 + np.cos(np.pi / 4)))
+    assert load_checkpoint(tmp_path / "last.pt")["train"]["stages"] == [asdict(stage)]
+
+
+def test_checkpoint_without_schedule_fields_resumes(tmp_path: Path) -> None:
+    """Checkpoints written before ``decay``/``warmup_steps`` existed mean the defaults."""
+    cfg = make_config(tmp_path, variant="baseline", max_steps=1)
+    fit(cfg, TinyDataset(4), None)
+    state = load_checkpoint(tmp_path / "last.pt")
+    for s in state["train"]["stages"]:
+        del s["decay"], s["warmup_steps"]
+    save_checkpoint(tmp_path / "last.pt", state)
+    result = fit(make_config(tmp_path, variant="baseline"), TinyDataset(4), None, resume=True)
+    assert result["position"]["stage"] == 2
+
+
+def test_cached_dataset_reads_each_sample_once() -> None:
+    class Counting(TinyDataset):
+        reads = 0
+
+        def __getitem__(self, i: int) -> dict[str, Any]:
+            Counting.reads += 1
+            return super().__getitem__(i)
+
+    cached = CachedDataset(Counting(3))
+    first = [cached[i] for i in range(3)]
+    again = [cached[i] for i in range(3)]
+    assert len(cached) == 3 and Counting.reads == 3
+    assert all(a is b for a, b in zip(first, again, strict=True))
+    aug = TinyDataset(2)
+    aug.augment = True  # type: ignore[attr-defined]
+    with pytest.raises(ValueError, match="augmentation"):
+        CachedDataset(aug)
