@@ -1,9 +1,12 @@
 """``python -m examples.dhanet ablation``: the paper's ablation (Table 4) on the synthetic set.
 
 Five variants (baseline, +DHGC (EU), +DHGC+IHGC (EU), +DHGC (H), +DHGC+IHGC (H)) x several
-seeds, each trained and evaluated exactly as ``quick`` does; the mean and the standard
-deviation over seeds of each metric go to ``docs/results.md`` (section ``## Ablation``) with
-the exact command and the hardware, plus the per-seed values, whatever they say.
+seeds with ``quick``'s recipe: per seed the baseline is trained once, then every variant,
+the baseline included, is fine-tuned from it with the same schedule (so all rows have seen
+the same steps and differ only in their modules, the refiners starting as the identity);
+the mean and the standard deviation over seeds of each metric go to ``docs/results.md``
+(section ``## Ablation``) with the exact command and the hardware, plus the per-seed values,
+whatever they say.
 """
 
 from __future__ import annotations
@@ -23,7 +26,15 @@ import torch
 
 from .evaluate import COLUMNS, format_table
 from .models import VARIANT_LABELS, VARIANTS
-from .quick import ensure_synthetic, train_and_evaluate
+from .quick import (
+    add_recipe_arguments,
+    cached_splits,
+    ensure_synthetic,
+    mean_hand_error,
+    mean_object_error,
+    recipe_text,
+    train_variant,
+)
 
 ORDER = ("baseline", "dhgc-eu", "dhgc-ihgc-eu", "dhgc-h", "dhgc-ihgc-h")
 
@@ -59,52 +70,60 @@ def aggregate(per_seed: list[dict[str, dict[str, float]]]) -> dict[str, dict[str
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Flags of the ``ablation`` command."""
-    parser.add_argument("--data", default="data/synthetic_ablation")
+    """Flags of the ``ablation`` command (the recipe flags are ``quick``'s)."""
+    parser.add_argument("--data", default="data/synthetic_quick_wrist45")
     parser.add_argument("--out", default="runs/ablation")
     parser.add_argument("--results", default="docs/results.md", help="Markdown file written")
-    parser.add_argument("--num", type=int, default=480)
-    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--seeds", default="0,1,2", help="training seeds (one data set)")
     parser.add_argument("--variants", default=",".join(ORDER))
-    parser.add_argument("--epochs", type=int, default=4)
-    parser.add_argument("--width", type=int, default=16)
-    parser.add_argument("--image-size", type=int, default=128)
-    parser.add_argument("--k", type=int, default=8)
-    parser.add_argument("--batch-size", type=int, default=16)
-    parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--no-progress", action="store_true")
+    add_recipe_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
     """Entry point of ``python -m examples.dhanet ablation``."""
     t0 = time.perf_counter()
+    torch.set_num_threads(max(1, torch.get_num_threads()))
     data, out = Path(args.data), Path(args.out)
-    ensure_synthetic(data, args.num, 0, args.image_size)
     seeds = [int(s) for s in args.seeds.split(",")]
     variants = args.variants.split(",")
     for v in variants:
         if v not in VARIANTS:
             raise ValueError(f"variants: expected names from {sorted(VARIANTS)}, got {v!r}")
+    ensure_synthetic(data, args.num, 0, args.image_size, args.max_wrist_angle)
+    splits = cached_splits(data, 0)
+    mean_mm = mean_hand_error(splits["train"], splits["test"])
+    mean_mm2 = mean_object_error(splits["train"], splits["test"])
     results: dict[str, list[dict[str, Any]]] = {}
-    for v in variants:
-        for seed in seeds:
-            print(f"== {v} seed {seed}", flush=True)
-            rep = train_and_evaluate(
+    for seed in seeds:
+        print(f"== seed {seed}: baseline", flush=True)
+        base = train_variant(
+            "baseline",
+            data,
+            out / f"seed{seed}" / "base",
+            args,
+            seed=seed,
+            splits=splits,
+            num_render=1,
+        )
+        init = out / f"seed{seed}" / "base" / "best.pt"
+        for v in variants:
+            print(f"== seed {seed}: {v} from the baseline", flush=True)
+            rep = train_variant(
                 v,
                 data,
-                out / v / f"seed{seed}",
+                out / f"seed{seed}" / v,
+                args,
                 seed=seed,
-                epochs=args.epochs,
-                width=args.width,
-                image_size=args.image_size,
-                k=args.k,
-                batch_size=args.batch_size,
-                lr=args.lr,
-                progress=not args.no_progress,
+                splits=splits,
+                init_from=init,
                 num_render=1,
             )
             results.setdefault(v, []).append(
-                {"seed": seed, "summary": rep["summary"], "train_seconds": rep["train_seconds"]}
+                {
+                    "seed": seed,
+                    "summary": rep["summary"],
+                    "train_seconds": base["train_seconds"] + rep["train_seconds"],
+                }
             )
     rows = [(VARIANT_LABELS[v], aggregate([r["summary"] for r in results[v]])) for v in variants]
     table = format_table(rows, spread=True)
@@ -117,15 +136,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
                 f"(trained in {r['train_seconds']:.0f} s)"
             )
     minutes = (time.perf_counter() - t0) / 60
+    n_train = len(splits["train"])  # type: ignore[arg-type]
+    recipe = recipe_text(args, n_train, True, ["every variant, the baseline included,"])
     command = "python -m examples.dhanet ablation " + " ".join(sys.argv[2:])
     text = (
         "# Results\n\n## Ablation (synthetic set)\n\n"
         f"Command: `{command.strip()}`\n\n"
         f"Hardware: {hardware()}. Wall time {minutes:.0f} min.\n\n"
-        f"Setting: {args.num} generated frames (train/val/test splits of the generator), "
-        f"ResNet width {args.width}, {args.image_size}x{args.image_size} input, k={args.k}, "
-        f"{args.epochs} epochs of joint training at lr {args.lr:g}, batch {args.batch_size}, "
-        f"seeds {seeds}; cells are mean ± sample std over seeds of the test-split means.\n\n"
+        f"Setting: {args.num} generated frames of {data} (train/val/test splits of the "
+        f"generator, wrist rotations up to {args.max_wrist_angle:g} deg), ResNet width "
+        f"{args.width}, {args.image_size}x{args.image_size} input, k={args.k}, batch "
+        f"{args.batch_size}; {recipe}; training seeds {seeds} (one data set); cells are "
+        f"mean ± sample std over seeds of the test-split means. The constant predictors "
+        f"that ignore the image score {mean_mm:.1f} mm (mean training hand) and "
+        f"{mean_mm2:.1f} mm^2 (mean-size sphere at the mean position).\n\n"
         f"{table}\n\nPer seed:\n\n" + "\n".join(per_seed_lines) + "\n"
     )
     path = Path(args.results)

@@ -201,15 +201,9 @@ def train_and_evaluate(
     return report
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Flags of the ``quick`` command (defaults sized for a 2-core CPU, < 10 minutes)."""
-    parser.add_argument(
-        "--data",
-        default=None,
-        help="synthetic set folder (default data/synthetic_quick_wrist<max-wrist-angle>, "
-        "with _seed<seed> appended for seeds other than 0)",
-    )
-    parser.add_argument("--out", default="runs/quick", help="runs, tables and pictures")
+def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of the training recipe shared by ``quick`` and ``ablation`` (defaults sized for
+    a 2-core CPU)."""
     parser.add_argument(
         "--num", type=int, default=2000, help="frames to generate (all splits, 80/10/10 %%)"
     )
@@ -242,18 +236,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--refine-lr", type=float, default=2e-4, help="peak rate of those variants")
     parser.add_argument(
-        "--from-scratch",
-        action="store_true",
-        help="train every variant from scratch with the baseline's schedule instead of "
-        "initialising the others from the baseline trained first (the paper's practice)",
-    )
-    parser.add_argument(
         "--object-loss-weight",
         type=float,
         default=OBJECT_LOSS_WEIGHT,
         help="weight of the three object terms (the paper's is 0.167, as every term)",
     )
-    parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--max-wrist-angle",
         type=float,
@@ -261,8 +248,96 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="wrist rotations of the generated set, degrees from rest (180 = uniform on SO(3) "
         "as generate-data's default; the quick set is an easier distribution)",
     )
-    parser.add_argument("--variants", default="baseline,dhgc-ihgc-h")
     parser.add_argument("--no-progress", action="store_true")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Flags of the ``quick`` command (defaults sized for a 2-core CPU, < 10 minutes)."""
+    parser.add_argument(
+        "--data",
+        default=None,
+        help="synthetic set folder (default data/synthetic_quick_wrist<max-wrist-angle>, "
+        "with _seed<seed> appended for seeds other than 0)",
+    )
+    parser.add_argument("--out", default="runs/quick", help="runs, tables and pictures")
+    add_recipe_arguments(parser)
+    parser.add_argument(
+        "--from-scratch",
+        action="store_true",
+        help="train every variant from scratch with the baseline's schedule instead of "
+        "initialising the others from the baseline trained first (the paper's practice)",
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--variants", default="baseline,dhgc-ihgc-h")
+
+
+def cached_splits(data: Path, seed: int) -> dict[str, Dataset]:
+    """The three splits of the synthetic set ``data``, each read once and kept in memory
+    (every training, validation and evaluation of a run reuses the decoded frames)."""
+    return {
+        s: CachedDataset(build_dataset("synthetic", data, s, False, None, seed)) for s in SPLITS
+    }
+
+
+def recipe_loss_weights(args: argparse.Namespace) -> LossWeights:
+    """The paper's loss weights with the object terms at ``--object-loss-weight``."""
+    w = args.object_loss_weight
+    return LossWeights(obj_chamfer=w, obj_trans=w, obj_scale=w)
+
+
+def train_variant(
+    variant: str,
+    data: Path,
+    out: Path,
+    args: argparse.Namespace,
+    *,
+    seed: int,
+    splits: dict[str, Dataset],
+    init_from: Path | None = None,
+    num_render: int = 3,
+) -> dict[str, Any]:
+    """One run of the recipe: the baseline's schedule (``--epochs`` at ``--lr``, warm-up,
+    ``--decay``) from scratch, or, with ``init_from`` (a trained baseline's checkpoint), the
+    fine-tuning schedule (``--refine-epochs`` over ``--refine-frames`` at ``--refine-lr``);
+    returns :func:`train_and_evaluate`'s report."""
+    refine = init_from is not None
+    return train_and_evaluate(
+        variant,
+        data,
+        out,
+        seed=seed,
+        epochs=args.refine_epochs if refine else args.epochs,
+        width=args.width,
+        image_size=args.image_size,
+        k=args.k,
+        batch_size=args.batch_size,
+        lr=args.refine_lr if refine else args.lr,
+        max_train=(args.refine_frames or None) if refine else None,
+        progress=not args.no_progress,
+        num_render=num_render,
+        decay=args.decay,
+        warmup_steps=0 if refine else args.warmup_steps,
+        init_from=init_from,
+        splits=splits,
+        loss_weights=recipe_loss_weights(args),
+    )
+
+
+def recipe_text(args: argparse.Namespace, n_train: int, init: bool, refined: list[str]) -> str:
+    """One sentence describing the recipe of a run (printed and written with the table)."""
+    text = (
+        f"{'baseline' if init else 'each variant'} {args.epochs} epochs over {n_train} train "
+        f"frames at peak lr {args.lr:g} ({args.decay}, {args.warmup_steps} warm-up steps), "
+        f"object loss terms weighted {args.object_loss_weight:g}"
+    )
+    if init and refined:
+        text += (
+            f"; {', '.join(refined)} initialised from the trained baseline (as the paper), "
+            f"then {args.refine_epochs} epoch(s) over "
+            f"{min(args.refine_frames or n_train, n_train)} frames at peak lr "
+            f"{args.refine_lr:g} ({args.decay})"
+        )
+    return text
 
 
 def run(args: argparse.Namespace) -> str:
@@ -278,58 +353,29 @@ def run(args: argparse.Namespace) -> str:
             raise ValueError(f"variants: expected names from {sorted(VARIANT_LABELS)}, got {v!r}")
     ensure_synthetic(data, args.num, args.seed, args.image_size, args.max_wrist_angle)
     gen_s = time.perf_counter() - t0
-    # every split read once and kept in memory: both trainings, validation and evaluation
-    # reuse the decoded frames (the reference predictors' pass fills the caches)
-    splits: dict[str, Dataset] = {
-        s: CachedDataset(build_dataset("synthetic", data, s, False, None, args.seed))
-        for s in SPLITS
-    }
+    splits = cached_splits(data, args.seed)  # the reference predictors' pass fills the caches
     mean_mm = mean_hand_error(splits["train"], splits["test"])
     mean_mm2 = mean_object_error(splits["train"], splits["test"])
     init = "baseline" in variants and not args.from_scratch
     order = sorted(variants, key=lambda v: v != "baseline") if init else variants
-    w = args.object_loss_weight
-    weights = LossWeights(obj_chamfer=w, obj_trans=w, obj_scale=w)
     rows, times = [], {}
     for variant in order:
         print(f"== {variant} ({VARIANT_LABELS[variant]})", flush=True)
         refine = init and variant != "baseline"
-        rep = train_and_evaluate(
+        rep = train_variant(
             variant,
             data,
             out / variant,
+            args,
             seed=args.seed,
-            epochs=args.refine_epochs if refine else args.epochs,
-            width=args.width,
-            image_size=args.image_size,
-            k=args.k,
-            batch_size=args.batch_size,
-            lr=args.refine_lr if refine else args.lr,
-            max_train=(args.refine_frames or None) if refine else None,
-            progress=not args.no_progress,
-            decay=args.decay,
-            warmup_steps=0 if refine else args.warmup_steps,
-            init_from=out / "baseline" / "best.pt" if refine else None,
             splits=splits,
-            loss_weights=weights,
+            init_from=out / "baseline" / "best.pt" if refine else None,
         )
         rows.append((VARIANT_LABELS[variant], rep["summary"]))
         times[variant] = rep["train_seconds"]
     table = format_table(rows)
     total = time.perf_counter() - t0
-    n_train = len(splits["train"])  # type: ignore[arg-type]
-    recipe = (
-        f"{'baseline' if init else 'each variant'} {args.epochs} epochs over {n_train} train "
-        f"frames at peak lr {args.lr:g} ({args.decay}, {args.warmup_steps} warm-up steps), "
-        f"object loss terms weighted {w:g}"
-    )
-    if init and len(order) > 1:
-        recipe += (
-            f"; {', '.join(order[1:])} initialised from the trained baseline (as the paper), "
-            f"then {args.refine_epochs} epoch(s) over "
-            f"{min(args.refine_frames or n_train, n_train)} frames at peak lr "
-            f"{args.refine_lr:g} ({args.decay})"
-        )
+    recipe = recipe_text(args, len(splits["train"]), init, order[1:])  # type: ignore[arg-type]
     text = (
         f"{table}\n\nreference (constant predictors that ignore the image): the mean training "
         f"hand gives a hand error of {mean_mm:.1f} mm, a sphere of the mean object size at "

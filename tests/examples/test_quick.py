@@ -191,3 +191,38 @@ def test_demo_writes_meshes_and_picture(quick_run: tuple[Path, Path, str], tmp_p
     assert Path(result["png"]).is_file() and Path(result["png"]).stat().st_size > 0
     with pytest.raises(FileNotFoundError, match="image"):
         demo.run(parser.parse_args(["--checkpoint", args.checkpoint, "--image", str(tmp_path)]))
+
+
+def test_ablation_command_writes_mean_and_spread_per_variant(
+    quick_run: tuple[Path, Path, str], tmp_path: Path
+) -> None:
+    from examples.dhanet import ablation
+
+    data, _, _ = quick_run
+    parser = argparse.ArgumentParser()
+    ablation.add_arguments(parser)
+    results_md = tmp_path / "results.md"
+    args = parser.parse_args(
+        [
+            *("--data", str(data), "--out", str(tmp_path / "abl"), "--results", str(results_md)),
+            *("--num", "10", "--epochs", "1", "--batch-size", "4", "--warmup-steps", "1"),
+            *("--refine-frames", "0", "--seeds", "0,1", "--variants", "baseline,dhgc-h"),
+            "--no-progress",
+        ]
+    )
+    before = torch.get_num_threads()
+    try:
+        results = ablation.run(args)
+    finally:
+        torch.set_num_threads(before)
+    assert sorted(results) == ["baseline", "dhgc-h"]
+    assert [r["seed"] for r in results["dhgc-h"]] == [0, 1]
+    text = results_md.read_text()
+    assert "## Ablation" in text and "Hardware:" in text and "Command:" in text
+    assert "Baseline+1(H)" in text and "±" in text and "mean training hand" in text
+    # every row was fine-tuned from its seed's trained baseline
+    for seed in (0, 1):
+        state = load_checkpoint(tmp_path / "abl" / f"seed{seed}" / "dhgc-h" / "best.pt")
+        assert state["train"]["init_from"] == str(
+            tmp_path / "abl" / f"seed{seed}" / "base" / "best.pt"
+        )
