@@ -18,6 +18,7 @@ import os
 import platform
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -25,16 +26,19 @@ import numpy as np
 import torch
 
 from .evaluate import COLUMNS, format_table
-from .models import VARIANT_LABELS, VARIANTS
+from .models import VARIANT_LABELS, VARIANTS, DHANetConfig
+from .models.checkpoint import load_checkpoint
 from .quick import (
     add_recipe_arguments,
     cached_splits,
     ensure_synthetic,
     mean_hand_error,
     mean_object_error,
+    recipe_loss_weights,
     recipe_text,
     train_variant,
 )
+from .train import Stage, schedule
 
 ORDER = ("baseline", "dhgc-eu", "dhgc-ihgc-eu", "dhgc-h", "dhgc-ihgc-h")
 
@@ -76,7 +80,39 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--results", default="docs/results.md", help="Markdown file written")
     parser.add_argument("--seeds", default="0,1,2", help="training seeds (one data set)")
     parser.add_argument("--variants", default=",".join(ORDER))
+    parser.add_argument(
+        "--baselines",
+        default=None,
+        help="an earlier ablation's --out: reuse its trained baselines (same recipe) and "
+        "only fine-tune the variants",
+    )
     add_recipe_arguments(parser)
+
+
+def reused_baseline(root: Path, seed: int, args: argparse.Namespace) -> Path:
+    """``root/seed<seed>/base/best.pt`` of an earlier ablation, checked to hold the baseline
+    this run would train (same model configuration, seed and baseline schedule)."""
+    path = root / f"seed{seed}" / "base" / "best.pt"
+    if not path.is_file():
+        raise ValueError(f"baselines: no trained baseline for seed {seed} at {path}")
+    state = load_checkpoint(path, map_location="cpu")
+    want_model = DHANetConfig(variant="baseline", width=args.width, k=args.k).as_dict()
+    want_stages = [
+        asdict(st)
+        for st in schedule("joint", [args.epochs], args.lr, args.decay, args.warmup_steps)
+    ]
+    got_stages = [asdict(Stage(**st)) for st in state["train"]["stages"]]
+    if (
+        state["model_config"] != want_model
+        or got_stages != want_stages
+        or state["train"]["seed"] != seed
+        or state["train"]["loss_weights"] != recipe_loss_weights(args).as_dict()
+    ):
+        raise ValueError(
+            f"baselines: {path} was trained with another configuration, schedule or seed "
+            f"(model {state['model_config']}, stages {got_stages}, seed {state['train']['seed']})"
+        )
+    return path
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
@@ -95,17 +131,22 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     mean_mm2 = mean_object_error(splits["train"], splits["test"])
     results: dict[str, list[dict[str, Any]]] = {}
     for seed in seeds:
-        print(f"== seed {seed}: baseline", flush=True)
-        base = train_variant(
-            "baseline",
-            data,
-            out / f"seed{seed}" / "base",
-            args,
-            seed=seed,
-            splits=splits,
-            num_render=1,
-        )
-        init = out / f"seed{seed}" / "base" / "best.pt"
+        if args.baselines:
+            init = reused_baseline(Path(args.baselines), seed, args)
+            base = {"train_seconds": 0.0}
+            print(f"== seed {seed}: baseline reused from {init}", flush=True)
+        else:
+            print(f"== seed {seed}: baseline", flush=True)
+            base = train_variant(
+                "baseline",
+                data,
+                out / f"seed{seed}" / "base",
+                args,
+                seed=seed,
+                splits=splits,
+                num_render=1,
+            )
+            init = out / f"seed{seed}" / "base" / "best.pt"
         for v in variants:
             print(f"== seed {seed}: {v} from the baseline", flush=True)
             rep = train_variant(

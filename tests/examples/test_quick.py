@@ -202,14 +202,13 @@ def test_ablation_command_writes_mean_and_spread_per_variant(
     parser = argparse.ArgumentParser()
     ablation.add_arguments(parser)
     results_md = tmp_path / "results.md"
-    args = parser.parse_args(
-        [
-            *("--data", str(data), "--out", str(tmp_path / "abl"), "--results", str(results_md)),
-            *("--num", "10", "--epochs", "1", "--batch-size", "4", "--warmup-steps", "1"),
-            *("--refine-frames", "0", "--seeds", "0,1", "--variants", "baseline,dhgc-h"),
-            "--no-progress",
-        ]
-    )
+    args_list = [
+        *("--data", str(data), "--out", str(tmp_path / "abl"), "--results", str(results_md)),
+        *("--num", "10", "--epochs", "1", "--batch-size", "4", "--warmup-steps", "1"),
+        *("--refine-frames", "0", "--seeds", "0,1", "--variants", "baseline,dhgc-h"),
+        "--no-progress",
+    ]
+    args = parser.parse_args(args_list)
     before = torch.get_num_threads()
     try:
         results = ablation.run(args)
@@ -226,3 +225,13 @@ def test_ablation_command_writes_mean_and_spread_per_variant(
         assert state["train"]["init_from"] == str(
             tmp_path / "abl" / f"seed{seed}" / "base" / "best.pt"
         )
+
+    # a second ablation fine-tunes from the first one's baselines, which must match its recipe
+    again = [*args_list, "--baselines", str(tmp_path / "abl"), "--variants", "dhgc-h"]
+    again[again.index("--out") + 1] = str(tmp_path / "abl2")
+    reused = ablation.run(parser.parse_args(again))
+    assert [r["seed"] for r in reused["dhgc-h"]] == [0, 1]
+    assert not (tmp_path / "abl2" / "seed0" / "base").exists()
+    again[again.index("--epochs") + 1] = "2"
+    with pytest.raises(ValueError, match="baselines"):
+        ablation.run(parser.parse_args(again))
