@@ -18,7 +18,6 @@ import os
 import platform
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +37,7 @@ from .quick import (
     recipe_text,
     train_variant,
 )
-from .train import Stage, schedule
+from .train import schedule, stage_dicts
 
 ORDER = ("baseline", "dhgc-eu", "dhgc-ihgc-eu", "dhgc-h", "dhgc-ihgc-h")
 
@@ -97,11 +96,10 @@ def reused_baseline(root: Path, seed: int, args: argparse.Namespace) -> Path:
         raise ValueError(f"baselines: no trained baseline for seed {seed} at {path}")
     state = load_checkpoint(path, map_location="cpu")
     want_model = DHANetConfig(variant="baseline", width=args.width, k=args.k).as_dict()
-    want_stages = [
-        asdict(st)
-        for st in schedule("joint", [args.epochs], args.lr, args.decay, args.warmup_steps)
-    ]
-    got_stages = [asdict(Stage(**st)) for st in state["train"]["stages"]]
+    want_stages = stage_dicts(
+        schedule("joint", [args.epochs], args.lr, args.decay, args.warmup_steps)
+    )
+    got_stages = stage_dicts(state["train"]["stages"])
     if (
         state["model_config"] != want_model
         or got_stages != want_stages

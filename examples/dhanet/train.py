@@ -94,6 +94,12 @@ class Stage:
         return self.lr * warm * factor
 
 
+def stage_dicts(stages: Sequence[Stage | dict[str, Any]]) -> list[dict[str, Any]]:
+    """Stages (objects, or dicts as stored in checkpoints) as dicts with every field filled,
+    so a checkpoint written before a field existed compares equal to its defaults."""
+    return [asdict(s if isinstance(s, Stage) else Stage(**s)) for s in stages]
+
+
 PRESETS: dict[str, tuple[Stage, ...]] = {
     "obman": (Stage("object", 100, 1e-4), Stage("hand", 100, 1e-4)),
     "real": (Stage("joint", 300, 1e-4), Stage("joint", 300, 1e-5)),
@@ -450,8 +456,8 @@ def fit(
     best = math.inf
     if resume:
         ckpt = load_checkpoint(out / "last.pt", map_location="cpu")
-        stored = [asdict(Stage(**s)) for s in ckpt["train"]["stages"]]
-        if ckpt["model_config"] != cfg.model or stored != [asdict(s) for s in stages]:
+        same_stages = stage_dicts(ckpt["train"]["stages"]) == stage_dicts(stages)
+        if ckpt["model_config"] != cfg.model or not same_stages:
             raise ValueError(
                 f"resume: {out / 'last.pt'} was written for model {ckpt['model_config']} and "
                 f"stages {ckpt['train']['stages']}, not {cfg.model} / {cfg.stages}"
