@@ -17,6 +17,7 @@ from torch import Tensor
 from ..manifolds import poincare as P
 from ..manifolds.ball import PoincareBall
 from ..manifolds.euclidean import Euclidean
+from .batch import Layout, check_batch, layout
 from .gather import _gather_flat
 from .search import conformal, search
 
@@ -58,15 +59,6 @@ def _check_k(k: object) -> int:
     return value
 
 
-def _check_finite(t: Tensor, name: str) -> None:
-    # aminmax propagates NaN and sees +-inf: one read pass, no boolean temporary
-    if t.numel() and not bool(torch.isfinite(torch.stack(torch.aminmax(t))).all()):
-        raise ValueError(
-            f"{name} must contain only finite values, got non-finite entries in a "
-            f"tensor of shape {tuple(t.shape)}"
-        )
-
-
 def _work_dtype(dtype: torch.dtype) -> torch.dtype:
     """Half-precision inputs are searched in float32; float32/float64 in their own dtype."""
     return torch.float32 if torch.finfo(dtype).bits < 32 else dtype
@@ -99,7 +91,12 @@ def sort_neighbours(idx: Tensor, dist: Tensor) -> tuple[Tensor, Tensor]:
 
 
 class _Query(NamedTuple):
-    """A validated search: flattened batch, work-dtype points, curvature and options."""
+    """A validated search: flattened batch, work-dtype points, curvature and options.
+
+    ``x: (B, N, D)``, ``y: (B, M, D)`` (dense; padded per graph for flat ragged input),
+    ``valid: (B, M)`` the real reference points or ``None``; ``flat``: for flat input, the
+    layouts of the queries and references to map the rows back, else ``None``.
+    """
 
     x: Tensor
     y: Tensor
@@ -110,6 +107,39 @@ class _Query(NamedTuple):
     batch: torch.Size
     exclude_self: bool
     chunk_size: int | None
+    valid: Tensor | None
+    flat: tuple[Tensor, Layout, Layout] | None
+
+
+def _check_mask(
+    mask: object, shape: torch.Size, name: str, of: str, device: torch.device
+) -> Tensor:
+    if not isinstance(mask, Tensor) or mask.dtype != torch.bool or mask.shape != shape:
+        got = (
+            f"{mask.dtype} {tuple(mask.shape)}" if isinstance(mask, Tensor) else type(mask).__name__
+        )
+        raise ValueError(
+            f"{name} must be a bool tensor of shape {of}.shape[:-1] = {tuple(shape)} (True = a "
+            f"real point), got {got}"
+        )
+    if mask.device != device:
+        raise ValueError(f"{name} must be on {of}'s device {device}, got {mask.device}")
+    return mask
+
+
+def _check_sizes(available: Tensor, k: int, what: str, exclude_self: bool) -> None:
+    """``ValueError`` unless every entry of ``available`` (candidates per graph) is >= k."""
+    if available.numel() == 0:
+        return
+    low = int(available.min())
+    if low < k:
+        g = int(available.argmin())
+        extra = " (minus the query itself with exclude_self=True)" if exclude_self else ""
+        raise ValueError(
+            f"k must be at most the number of candidates in every {what}, got k={k} but {what} "
+            f"{g} has {low}{extra}; hypergeo.knn_graph and DHGC(x, batch=...) give smaller "
+            f"graphs fewer neighbours, as PyG does"
+        )
 
 
 def _prepare(
@@ -119,8 +149,12 @@ def _prepare(
     manifold: PoincareBall | Euclidean,
     exclude_self: bool,
     chunk_size: int | None,
+    batch_x: Tensor | None = None,
+    batch_y: Tensor | None = None,
+    mask_x: Tensor | None = None,
+    mask_y: Tensor | None = None,
 ) -> _Query:
-    """Validate the arguments of :func:`knn` / :func:`knn_indices` and flatten the batch."""
+    """Validate the arguments of :func:`knn` / :func:`knn_indices` and lay out the batch."""
     P._check_point_sets(x, x if y is None else y, "x", "y")
     k = _check_k(k)
     if chunk_size is not None:
@@ -132,24 +166,126 @@ def _prepare(
             f"x and y must share dtype and device, got {x.dtype} on {x.device} and {y_.dtype} "
             f"on {y_.device}"
         )
+    exclude_self = bool(exclude_self)
+    flat_input = batch_x is not None or batch_y is not None
+    if flat_input and (mask_x is not None or mask_y is not None):
+        raise ValueError(
+            "pass either batch_x/batch_y (flat points, PyG) or mask_x/mask_y (dense padded "
+            "points), not both"
+        )
+    if flat_input:
+        return _prepare_flat(x, k, y, c, manifold, exclude_self, chunk_size, batch_x, batch_y)
+    if y is None and mask_y is not None:
+        raise ValueError("mask_y was given without y; with y = x, pass mask_x only")
+    if mask_x is not None:
+        mask_x = _check_mask(mask_x, x.shape[:-1], "mask_x", "x", x.device)
+    if mask_y is not None:
+        mask_y = _check_mask(mask_y, y_.shape[:-1], "mask_y", "y", x.device)
+    elif y is None:
+        mask_y = mask_x
     N, M, D = x.shape[-2], y_.shape[-2], x.shape[-1]
-    available = M - int(bool(exclude_self))
+    available = M - int(exclude_self)
     if k > available:
         extra = " (M - 1 with exclude_self=True)" if exclude_self else ""
         raise ValueError(
             f"k must be at most the number of candidates {available}{extra}, got k={k} for x "
             f"shape {tuple(x.shape)} and y shape {tuple(y_.shape)}"
         )
-    _check_finite(x, "x")
+    if mask_x is not None:  # padding: the origin, whatever the caller filled in
+        x = x.masked_fill(~mask_x.unsqueeze(-1), 0.0)
+        if y is None:
+            y_ = x
+    if mask_y is not None and y is not None:
+        y_ = y_.masked_fill(~mask_y.unsqueeze(-1), 0.0)
+    manifold._points((x, "x"))
     if y is not None:
-        _check_finite(y, "y")
+        manifold._points((y_, "y"))
     batch = torch.broadcast_shapes(x.shape[:-2], y_.shape[:-2])
     B = math.prod(batch)
+    valid = None
+    if mask_y is not None:
+        valid = mask_y.expand(*batch, M).reshape(B, M)
+        _check_sizes(valid.sum(dim=-1) - int(exclude_self), k, "batch element", exclude_self)
     work = _work_dtype(x.dtype)
     xf = x.to(work).expand(*batch, N, D).reshape(B, N, D)
-    yf = xf if y is None else y.to(work).expand(*batch, M, D).reshape(B, M, D)
+    yf = xf if y is None else y_.to(work).expand(*batch, M, D).reshape(B, M, D)
     cs = None if c is None else c.detach()
-    return _Query(xf, yf, c, cs, k, N, batch, bool(exclude_self), chunk_size)
+    return _Query(xf, yf, c, cs, k, N, batch, exclude_self, chunk_size, valid, None)
+
+
+def _prepare_flat(
+    x: Tensor,
+    k: int,
+    y: Tensor | None,
+    c: Tensor | None,
+    manifold: PoincareBall | Euclidean,
+    exclude_self: bool,
+    chunk_size: int | None,
+    batch_x: Tensor | None,
+    batch_y: Tensor | None,
+    allow_fewer: bool = False,
+) -> _Query:
+    """Flat ragged input ``x: (P, D)``, ``batch_x: (P,)``: padded per graph for the search."""
+    y_ = x if y is None else y
+    for t, n in ((x, "x"), (y_, "y")):
+        if t.dim() != 2:
+            raise ValueError(
+                f"{n} must have shape (P, D) (flat points of all graphs) with batch_x / batch_y, "
+                f"got {tuple(t.shape)}"
+            )
+    if y is not None and (batch_x is None) != (batch_y is None):
+        raise ValueError("with y and a ragged batch, pass both batch_x and batch_y")
+    if batch_x is None:
+        raise ValueError("batch_y was given without batch_x; with y = x, pass batch_x only")
+    bx = check_batch(batch_x, x.shape[0], x.device, "batch_x")
+    by = bx if y is None else check_batch(batch_y, y_.shape[0], x.device, "batch_y")
+    manifold._points((x, "x"))
+    if y is not None:
+        manifold._points((y_, "y"))
+    G = max(int(bx.max()) + 1 if bx.numel() else 0, int(by.max()) + 1 if by.numel() else 0)
+    lx, ly = layout(bx, G), layout(by, G)
+    if not allow_fewer:
+        # graphs without queries need no candidates
+        need = torch.where(lx.counts > 0, ly.counts - int(exclude_self), k)
+        _check_sizes(need, k, "graph", exclude_self)
+    work = _work_dtype(x.dtype)
+    D = x.shape[-1]
+    nx = int(lx.counts.max()) if G else 0
+    ny = int(ly.counts.max()) if G else 0
+    dx = x.detach().new_zeros(G, nx, D, dtype=work)
+    dx[bx, lx.local] = x.detach().to(work)
+    if y is None:
+        dy = dx
+    else:
+        dy = x.detach().new_zeros(G, ny, D, dtype=work)
+        dy[by, ly.local] = y.detach().to(work)
+    valid = torch.zeros(G, ny, dtype=torch.bool, device=x.device)
+    valid[by, ly.local] = True
+    cs = None if c is None else c.detach()
+    return _Query(
+        dx, dy, c, cs, k, nx, torch.Size([G]), exclude_self, chunk_size, valid, (bx, lx, ly)
+    )
+
+
+def _flat_rows(q: _Query, *dense: Tensor) -> tuple[Tensor, ...]:
+    """Rows ``(G, N_max, k)`` of the padded search back to the flat queries ``(P, k)``; the
+    first tensor (local neighbour slots) becomes global indices into the flat ``y``."""
+    assert q.flat is not None
+    bx, lx, ly = q.flat
+    rows = [t[bx, lx.local] for t in dense]
+    local = rows[0]
+    rows[0] = ly.order[(ly.ptr[bx].unsqueeze(-1) + local).clamp_max(max(ly.order.numel() - 1, 0))]
+    return tuple(rows)
+
+
+def _search(q: _Query) -> tuple[Tensor, Tensor, Tensor]:
+    """Run the certified search of a prepared query: ``(idx, |x - y_idx|, t)``, each
+    ``(B, N, k)`` (dense) or ``(P, k)`` with global indices (flat)."""
+    with torch.no_grad():
+        idx, dn, t = search(q.x, q.y, q.k, q.cs, q.exclude_self, q.chunk_size, y_valid=q.valid)
+    if q.flat is not None:
+        idx, dn, t = _flat_rows(q, idx, dn, t)
+    return idx, dn, t
 
 
 def knn(
@@ -160,6 +296,10 @@ def knn(
     manifold: PoincareBall | Euclidean,
     exclude_self: bool = False,
     chunk_size: int | None = None,
+    batch_x: Tensor | None = None,
+    batch_y: Tensor | None = None,
+    mask_x: Tensor | None = None,
+    mask_y: Tensor | None = None,
 ) -> KNN:
     r"""Exact k nearest neighbours by geodesic distance: ``idx[i] = argmin-k_j d(x_i, y_j)``.
 
@@ -168,19 +308,29 @@ def knn(
     on :class:`~hypergeo.Euclidean` ``d = |x - y|``.
 
     Args:
-        x: query points ``(..., N, D)``.
-        k: number of neighbours, ``1 <= k <= M`` (``M - 1`` with ``exclude_self``).
-        y: reference points ``(..., M, D)``, batch axes broadcastable with ``x``'s; default
-            ``x`` itself.
+        x: query points ``(..., N, D)``, or ``(P, D)`` flat with ``batch_x``.
+        k: number of neighbours, ``1 <= k <= M`` (``M - 1`` with ``exclude_self``); with a
+            ragged batch or masks, at most the candidates of the smallest graph.
+        y: reference points ``(..., M, D)``, batch axes broadcastable with ``x``'s, or
+            ``(Q, D)`` flat with ``batch_y``; default ``x`` itself.
         manifold: a ``PoincareBall`` or ``Euclidean`` instance.
         exclude_self: never return ``j == i`` for query ``i`` (masked by index, so duplicates
             of the query at other indices are still found). Meant for ``y = x``.
         chunk_size: query rows per block of the search (default: a block of about ``2^22``
             scores); only memory and speed depend on it, never the result.
+        batch_x, batch_y: PyG ragged batches: ``(P,)`` / ``(Q,)`` int64 graph ids of the flat
+            points (any order; ``batch_y`` defaults to ``batch_x`` when ``y`` is ``x``).
+            Neighbours never cross graphs. (``torch_cluster.knn(x, y, k, batch_x, batch_y)``
+            searches ``x`` for each ``y``: it is ``knn(y, k, x, batch_x=batch_y,
+            batch_y=batch_x)`` here.)
+        mask_x, mask_y: dense padded batches: bool ``x.shape[:-1]`` / ``y.shape[:-1]``,
+            ``True`` for real points (``mask_y`` defaults to ``mask_x`` when ``y`` is ``x``).
+            Padding is never a neighbour; a padded query row holds the neighbours of the
+            origin (ignore it).
 
     Returns:
-        ``KNN(idx, dist)``: ``idx`` int64 ``(..., N, k)``, indices into ``y``'s points axis
-        sorted by increasing distance, and ``dist (..., N, k)`` the exact distances,
+        ``KNN(idx, dist)``: ``idx`` int64 ``(..., N, k)`` (``(P, k)`` flat, indices into the
+        flat ``y``), sorted by increasing distance, and ``dist`` the exact distances,
         differentiable with respect to ``x``, ``y`` and a learnable curvature. Ties are broken
         arbitrarily.
 
@@ -188,8 +338,8 @@ def knn(
     ``(N, M, D)`` tensor: one matrix product per row block bounds the ranking score, a few
     spare candidates are re-ranked exactly from direct differences, and any query whose
     ranking is not certified by the rounding bound is recomputed exactly (see
-    :mod:`hypergeo.graph.search`). Raises ``ValueError`` for a bad ``k``, mismatched shapes
-    or non-finite points.
+    :mod:`hypergeo.graph.search`). Raises ``ValueError`` for a bad ``k``, mismatched shapes,
+    non-finite points or points off the manifold.
 
     Example:
         >>> import torch, hypergeo
@@ -199,9 +349,13 @@ def knn(
         >>> idx.shape, bool((dist[..., 1:] >= dist[..., :-1]).all())
         (torch.Size([2, 100, 16]), True)
     """
-    q = _prepare(x, k, y, manifold, exclude_self, chunk_size)
-    with torch.no_grad():
-        idx, dn, _ = search(q.x.detach(), q.y.detach(), q.k, q.cs, q.exclude_self, q.chunk_size)
+    q = _prepare(x, k, y, manifold, exclude_self, chunk_size, batch_x, batch_y, mask_x, mask_y)
+    idx, dn, _ = _search(q)
+    if q.flat is not None:  # distances on the flat points: (1, P, k) against (1, Q, D)
+        y_ = x if y is None else y
+        dist = neighbour_dist(x.unsqueeze(0), y_.unsqueeze(0), idx.unsqueeze(0), q.c, dn[None])
+        idx, dist = sort_neighbours(idx, dist.squeeze(0))
+        return KNN(idx, dist.to(x.dtype))
     dist = neighbour_dist(q.x, q.y, idx, q.c, dn)
     idx, dist = sort_neighbours(idx, dist)
     return KNN(idx.view(*q.batch, q.n, q.k), dist.to(x.dtype).view(*q.batch, q.n, q.k))
@@ -216,6 +370,10 @@ def knn_indices(
     exclude_self: bool = False,
     chunk_size: int | None = None,
     sort: bool = True,
+    batch_x: Tensor | None = None,
+    batch_y: Tensor | None = None,
+    mask_x: Tensor | None = None,
+    mask_y: Tensor | None = None,
 ) -> Tensor:
     r"""The neighbour indices of :func:`knn` alone: ``idx[i] = argmin-k_j d(x_i, y_j)``.
 
@@ -225,7 +383,8 @@ def knn_indices(
     increasing distance (by the exact ranking score, which increases with it), ``False``
     leaves the rows in no particular order (a set, e.g. for a midpoint).
 
-    Args and validation as :func:`knn`. Returns ``idx`` int64 ``(..., N, k)``.
+    Args, ragged batches, masks and validation as :func:`knn`. Returns ``idx`` int64
+    ``(..., N, k)`` (``(P, k)`` for flat input).
 
     Example:
         >>> import torch, hypergeo
@@ -235,10 +394,11 @@ def knn_indices(
         >>> bool((idx == hypergeo.knn(x, 16, manifold=ball).idx).all())
         True
     """
-    q = _prepare(x, k, y, manifold, exclude_self, chunk_size)
-    with torch.no_grad():
-        idx, _, t = search(q.x.detach(), q.y.detach(), q.k, q.cs, q.exclude_self, q.chunk_size)
-        if sort:
-            t, perm = t.sort(dim=-1)
-            idx = idx.gather(-1, perm)
+    q = _prepare(x, k, y, manifold, exclude_self, chunk_size, batch_x, batch_y, mask_x, mask_y)
+    idx, _, t = _search(q)
+    if sort:
+        t, perm = t.sort(dim=-1)
+        idx = idx.gather(-1, perm)
+    if q.flat is not None:
+        return idx
     return idx.view(*q.batch, q.n, q.k)

@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from . import poincare as P
+from . import validation as V
 from .base import Manifold
 
 
@@ -67,89 +68,125 @@ class PoincareBall(Manifold):
         value = float(self.c.detach()) if self.learnable else self._c_value
         return f"c={value:.4g}, learnable={self.learnable}"
 
+    def _sqrt_c(self) -> Tensor | float:
+        if self.raw_c is not None:
+            return F.softplus(self.raw_c.detach()).sqrt()
+        return math.sqrt(self._c_value)
+
+    def check_point(self, x: Tensor, name: str = "x") -> Tensor:
+        """Raise ``ValueError`` naming ``name`` unless ``x: (..., D)`` is finite and
+        ``sqrt(c)|x| <= 1`` up to rounding (:func:`hypergeo.manifolds.validation.radius_tolerance`);
+        return ``x``. Runs even when value checks are switched off."""
+        P._check_point(x, name)
+        V.check_ball(x, self._sqrt_c(), name, force=True)
+        return x
+
     # ---------------------------------------------------------------------------------------
 
     def mobius_add(self, x: Tensor, y: Tensor) -> Tensor:
         """``x (+) y``; see :func:`hypergeo.poincare.mobius_add`."""
         P._check_pair(x, y, "x", "y")
+        self._points((x, "x"), (y, "y"))
         return P._mobius_add(x, y, self._curv(x))
 
     def mobius_scalar_mul(self, r: Tensor | float, x: Tensor) -> Tensor:
         """``r (x) x``; see :func:`hypergeo.poincare.mobius_scalar_mul`."""
         P._check_point(x, "x")
+        self._points((x, "x"))
         return P._mobius_scalar_mul(r, x, self._curv(x))
 
     def mobius_matvec(self, M: Tensor, x: Tensor) -> Tensor:
         """``M (x) x``; ``M: (out, in)``; see :func:`hypergeo.poincare.mobius_matvec`."""
         P._check_point(x, "x")
+        self._points((x, "x"))
         return P._mobius_matvec(M, x, self._curv(x))
 
     def expmap(self, x: Tensor, u: Tensor) -> Tensor:
         """``exp_x(u)``; see :func:`hypergeo.poincare.expmap`."""
         P._check_pair(x, u, "x", "u")
+        self._points((x, "x"))
+        self._vectors((u, "u"))
         return P._expmap(x, u, self._curv(x))
 
     def logmap(self, x: Tensor, y: Tensor) -> Tensor:
         """``log_x(y)``; see :func:`hypergeo.poincare.logmap`."""
         P._check_pair(x, y, "x", "y")
+        self._points((x, "x"), (y, "y"))
         return P._logmap(x, y, self._curv(x))
 
     def expmap0(self, u: Tensor) -> Tensor:
         """``exp_0(u)``; see :func:`hypergeo.poincare.expmap0`."""
         P._check_point(u, "u")
+        self._vectors((u, "u"))
         return P._expmap0(u, self._curv(u))
 
     def logmap0(self, y: Tensor) -> Tensor:
         """``log_0(y)``; see :func:`hypergeo.poincare.logmap0`."""
         P._check_point(y, "y")
+        self._points((y, "y"))
         return P._logmap0(y, self._curv(y))
 
     def dist(self, x: Tensor, y: Tensor, keepdim: bool = False) -> Tensor:
         """Geodesic distance; see :func:`hypergeo.poincare.dist`."""
         P._check_pair(x, y, "x", "y")
+        self._points((x, "x"), (y, "y"))
         return P._dist(x, y, self._curv(x), keepdim)
 
     def project(self, x: Tensor) -> Tensor:
         """Clamp onto the open ball; see :func:`hypergeo.poincare.project`."""
         P._check_point(x, "x")
+        self._vectors((x, "x"))  # any finite vector: pulling it onto the ball is the job
         return P._project(x, self._curv(x))
 
     def lambda_x(self, x: Tensor, keepdim: bool = False) -> Tensor:
         """``2 / (1 - c|x|^2)``; see :func:`hypergeo.poincare.lambda_x`."""
         P._check_point(x, "x")
+        self._points((x, "x"))
         return P._lambda_x(x, self._curv(x), keepdim)
 
     def inner(self, x: Tensor, u: Tensor, v: Tensor, keepdim: bool = False) -> Tensor:
         """``lambda_x^2 <u, v>``; see :func:`hypergeo.poincare.inner`."""
         P._check_pair(x, u, "x", "u")
         P._check_pair(x, v, "x", "v")
+        self._points((x, "x"))
+        self._vectors((u, "u"), (v, "v"))
         return P._inner(x, u, v, self._curv(x), keepdim)
 
     def norm(self, x: Tensor, u: Tensor, keepdim: bool = False) -> Tensor:
         """``lambda_x |u|``; see :func:`hypergeo.poincare.norm`."""
         P._check_pair(x, u, "x", "u")
+        self._points((x, "x"))
+        self._vectors((u, "u"))
         return P._tangent_norm(x, u, self._curv(x), keepdim)
 
     def gyration(self, u: Tensor, v: Tensor, w: Tensor) -> Tensor:
         """``gyr[u, v] w``; see :func:`hypergeo.poincare.gyration`."""
         P._check_pair(u, v, "u", "v")
         P._check_pair(u, w, "u", "w")
+        self._points((u, "u"), (v, "v"))
+        self._vectors((w, "w"))
         return P._gyration(u, v, w, self._curv(u))
 
     def transp(self, x: Tensor, y: Tensor, v: Tensor) -> Tensor:
         """Parallel transport ``x -> y``; see :func:`hypergeo.poincare.transp`."""
         P._check_pair(x, y, "x", "y")
         P._check_pair(x, v, "x", "v")
+        self._points((x, "x"), (y, "y"))
+        self._vectors((v, "v"))
         return P._transp(x, y, v, self._curv(x))
 
     def transp0(self, y: Tensor, u: Tensor) -> Tensor:
         """Parallel transport ``0 -> y``; see :func:`hypergeo.poincare.transp0`."""
         P._check_pair(y, u, "y", "u")
+        self._points((y, "y"))
+        self._vectors((u, "u"))
         return P._transp0(y, u, self._curv(y))
 
     def egrad2rgrad(self, x: Tensor, g: Tensor) -> Tensor:
         """``g / lambda_x^2``; see :func:`hypergeo.poincare.egrad2rgrad`."""
         P._check_pair(x, g, "x", "g")
+        self._points((x, "x"))
+        self._vectors((g, "g"))
         return P._egrad2rgrad(x, g, self._curv(x))
 
     def einstein_midpoint(
@@ -157,19 +194,25 @@ class PoincareBall(Manifold):
     ) -> Tensor:
         """Weighted Einstein midpoint; see :func:`hypergeo.poincare.einstein_midpoint`."""
         dim = P._check_midpoint(x, weights, dim)
+        self._points((x, "x"))
+        if weights is not None:
+            V.check_weights(weights)
         return P._einstein_midpoint(x, weights, self._curv(x), dim, keepdim)
 
     def poincare_to_klein(self, x: Tensor) -> Tensor:
         """``2x / (1 + c|x|^2)``; see :func:`hypergeo.poincare.poincare_to_klein`."""
         P._check_point(x, "x")
+        self._points((x, "x"))
         return P._poincare_to_klein(x, self._curv(x))
 
     def klein_to_poincare(self, k: Tensor) -> Tensor:
         """``k / (1 + sqrt(1 - c|k|^2))``; see :func:`hypergeo.poincare.klein_to_poincare`."""
         P._check_point(k, "k")
+        self._points((k, "k"))
         return P._klein_to_poincare(k, self._curv(k))
 
     def cdist(self, x: Tensor, y: Tensor) -> Tensor:
         """Pairwise geodesic distances ``(..., N, M)``; see :func:`hypergeo.poincare.cdist`."""
         P._check_point_sets(x, y, "x", "y")
+        self._points((x, "x"), (y, "y"))
         return P._cdist(x, y, self._curv(x))

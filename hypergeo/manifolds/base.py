@@ -6,6 +6,9 @@ from abc import ABC, abstractmethod
 
 from torch import Tensor, nn
 
+from . import poincare as P
+from . import validation as V
+
 
 class Manifold(nn.Module, ABC):
     """A model of a constant-curvature space with the Poincaré-ball method names.
@@ -18,6 +21,31 @@ class Manifold(nn.Module, ABC):
 
     #: ``True`` for flat space, where the maps are identities and midpoints are means.
     is_flat: bool = False
+
+    @abstractmethod
+    def check_point(self, x: Tensor, name: str = "x") -> Tensor:
+        """Raise ``ValueError`` naming ``name`` unless ``x: (..., D)`` holds finite points of
+        the manifold (up to rounding); return ``x``. Runs even when value checks are off."""
+
+    def check_vector(self, u: Tensor, name: str = "u") -> Tensor:
+        """Raise ``ValueError`` naming ``name`` unless ``u: (..., D)`` is a finite floating
+        tensor (a tangent vector); return ``u``. Runs even when value checks are off."""
+        P._check_point(u, name)
+        V.check_finite(u, name, "tangent vectors", force=True)
+        return u
+
+    def _points(self, *named: tuple[Tensor, str]) -> None:
+        """The value checks of the methods: :meth:`check_point` on each ``(points, name)``,
+        when value checks are on (:func:`~hypergeo.set_default_validate_args`)."""
+        if V.active():
+            for t, name in named:
+                self.check_point(t, name)
+
+    def _vectors(self, *named: tuple[Tensor, str]) -> None:
+        """The value checks of the methods for tangent vectors, when checks are on."""
+        if V.active():
+            for t, name in named:
+                self.check_vector(t, name)
 
     @abstractmethod
     def mobius_add(self, x: Tensor, y: Tensor) -> Tensor:

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 
 from . import poincare as P
+from . import validation as V
 from .base import Manifold
 
 
@@ -22,87 +23,110 @@ class Euclidean(Manifold):
 
     is_flat = True
 
+    def check_point(self, x: Tensor, name: str = "x") -> Tensor:
+        """Raise ``ValueError`` naming ``name`` unless ``x: (..., D)`` is finite (every finite
+        vector is a point of flat space); return ``x``. Runs even when checks are off."""
+        P._check_point(x, name)
+        V.check_finite(x, name, "points", force=True)
+        return x
+
     def mobius_add(self, x: Tensor, y: Tensor) -> Tensor:
         """``x + y``; ``(..., D) -> (..., D)``."""
         P._check_pair(x, y, "x", "y")
+        self._points((x, "x"), (y, "y"))
         return x + y
 
     def mobius_scalar_mul(self, r: Tensor | float, x: Tensor) -> Tensor:
         """``r x``; ``r`` broadcastable to ``(..., 1)``."""
         P._check_point(x, "x")
+        self._points((x, "x"))
         return r * x
 
     def mobius_matvec(self, M: Tensor, x: Tensor) -> Tensor:
         """``M x``; ``M: (out, in)``, ``x: (..., in) -> (..., out)``."""
         P._check_point(x, "x")
+        self._points((x, "x"))
         return P._linear(M, x)
 
     def expmap(self, x: Tensor, u: Tensor) -> Tensor:
         """``x + u``."""
         P._check_pair(x, u, "x", "u")
+        self._points((x, "x"), (u, "u"))
         return x + u
 
     def logmap(self, x: Tensor, y: Tensor) -> Tensor:
         """``y - x``."""
         P._check_pair(x, y, "x", "y")
+        self._points((x, "x"), (y, "y"))
         return y - x
 
     def expmap0(self, u: Tensor) -> Tensor:
         """The identity."""
         P._check_point(u, "u")
+        self._points((u, "u"))
         return u
 
     def logmap0(self, y: Tensor) -> Tensor:
         """The identity."""
         P._check_point(y, "y")
+        self._points((y, "y"))
         return y
 
     def dist(self, x: Tensor, y: Tensor, keepdim: bool = False) -> Tensor:
         """``|x - y|``; ``(..., D) -> (...)``."""
         P._check_pair(x, y, "x", "y")
+        self._points((x, "x"), (y, "y"))
         return torch.linalg.vector_norm(x - y, dim=-1, keepdim=keepdim)
 
     def project(self, x: Tensor) -> Tensor:
         """The identity."""
         P._check_point(x, "x")
+        self._points((x, "x"))
         return x
 
     def lambda_x(self, x: Tensor, keepdim: bool = False) -> Tensor:
         """``1`` everywhere; ``(..., D) -> (...)``."""
         P._check_point(x, "x")
+        self._points((x, "x"))
         return torch.ones_like(x[..., :1] if keepdim else x[..., 0])
 
     def inner(self, x: Tensor, u: Tensor, v: Tensor, keepdim: bool = False) -> Tensor:
         """``<u, v>``."""
         P._check_pair(x, u, "x", "u")
         P._check_pair(x, v, "x", "v")
+        self._points((x, "x"), (u, "u"), (v, "v"))
         return (u * v).sum(dim=-1, keepdim=keepdim)
 
     def norm(self, x: Tensor, u: Tensor, keepdim: bool = False) -> Tensor:
         """``|u|``."""
         P._check_pair(x, u, "x", "u")
+        self._points((x, "x"), (u, "u"))
         return torch.linalg.vector_norm(u, dim=-1, keepdim=keepdim)
 
     def gyration(self, u: Tensor, v: Tensor, w: Tensor) -> Tensor:
         """``w`` (flat space has trivial gyrations)."""
         P._check_pair(u, v, "u", "v")
         P._check_pair(u, w, "u", "w")
+        self._points((u, "u"), (v, "v"), (w, "w"))
         return w.expand(torch.broadcast_shapes(u.shape, v.shape, w.shape))
 
     def transp(self, x: Tensor, y: Tensor, v: Tensor) -> Tensor:
         """``v`` (the identity)."""
         P._check_pair(x, y, "x", "y")
         P._check_pair(x, v, "x", "v")
+        self._points((x, "x"), (y, "y"), (v, "v"))
         return v.expand(torch.broadcast_shapes(x.shape, y.shape, v.shape))
 
     def transp0(self, y: Tensor, u: Tensor) -> Tensor:
         """``u`` (the identity)."""
         P._check_pair(y, u, "y", "u")
+        self._points((y, "y"), (u, "u"))
         return u.expand(torch.broadcast_shapes(y.shape, u.shape))
 
     def egrad2rgrad(self, x: Tensor, g: Tensor) -> Tensor:
         """``g`` (the identity)."""
         P._check_pair(x, g, "x", "g")
+        self._points((x, "x"), (g, "g"))
         return g
 
     def einstein_midpoint(
@@ -110,6 +134,9 @@ class Euclidean(Manifold):
     ) -> Tensor:
         """Weighted mean ``sum w_i x_i / sum w_i`` over ``dim``; ``(..., N, D) -> (..., D)``."""
         dim = P._check_midpoint(x, weights, dim)
+        self._points((x, "x"))
+        if weights is not None:
+            V.check_weights(weights)
         if weights is None:
             return x.mean(dim=dim, keepdim=keepdim)
         w = weights.unsqueeze(-1)
@@ -122,11 +149,13 @@ class Euclidean(Manifold):
     def poincare_to_klein(self, x: Tensor) -> Tensor:
         """The identity."""
         P._check_point(x, "x")
+        self._points((x, "x"))
         return x
 
     def klein_to_poincare(self, k: Tensor) -> Tensor:
         """The identity."""
         P._check_point(k, "k")
+        self._points((k, "k"))
         return k
 
     def extra_repr(self) -> str:
@@ -140,4 +169,5 @@ class Euclidean(Manifold):
         coincident points is zero, where ``torch.cdist``'s matrix-product path is not exact.
         """
         P._check_point_sets(x, y, "x", "y")
+        self._points((x, "x"), (y, "y"))
         return P._pairwise_diff_norm(x, y)

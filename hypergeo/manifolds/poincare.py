@@ -32,6 +32,8 @@ from numbers import Real
 import torch
 from torch import Tensor
 
+from . import validation as V
+
 __all__ = [
     "cdist",
     "dist",
@@ -89,6 +91,24 @@ def _c(c: Curvature, like: Tensor) -> Tensor:
     """Validate ``c`` and return it as a tensor of ``like``'s dtype and device."""
     check_curvature(c)
     return torch.as_tensor(c, dtype=like.dtype, device=like.device)
+
+
+def _sqrt_c(c: Curvature) -> Tensor | float:
+    return c.detach().sqrt() if isinstance(c, Tensor) else math.sqrt(float(c))
+
+
+def _on_ball(c: Curvature, *named: tuple[Tensor, str]) -> None:
+    """Value checks: each ``(tensor, name)`` finite and in the closed ball of curvature -c."""
+    if V.active():
+        s = _sqrt_c(c)
+        for t, name in named:
+            V.check_ball(t, s, name)
+
+
+def _finite(*named: tuple[Tensor, str]) -> None:
+    """Value checks: each ``(tensor, name)`` (tangent vectors, matrices) finite."""
+    for t, name in named:
+        V.check_finite(t, name, "tangent vectors" if t.dim() else "a tensor")
 
 
 def _check_point(x: Tensor, name: str) -> None:
@@ -380,6 +400,7 @@ def project(x: Tensor, *, c: Curvature) -> Tensor:
     ball by more than two rounding steps are returned unchanged.
     """
     _check_point(x, "x")
+    _finite((x, "x"))
     return _project(x, _c(c, x))
 
 
@@ -389,7 +410,9 @@ def lambda_x(x: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
     ``x: (..., D) -> (...)`` (``(..., 1)`` with ``keepdim``).
     """
     _check_point(x, "x")
-    return _lambda_x(x, _c(c, x), keepdim)
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    return _lambda_x(x, cc, keepdim)
 
 
 def inner(x: Tensor, u: Tensor, v: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
@@ -399,7 +422,10 @@ def inner(x: Tensor, u: Tensor, v: Tensor, *, c: Curvature, keepdim: bool = Fals
     """
     _check_pair(x, u, "x", "u")
     _check_pair(x, v, "x", "v")
-    return _inner(x, u, v, _c(c, x), keepdim)
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    _finite((u, "u"), (v, "v"))
+    return _inner(x, u, v, cc, keepdim)
 
 
 def norm(x: Tensor, u: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
@@ -408,7 +434,10 @@ def norm(x: Tensor, u: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor
     ``x, u: (..., D) -> (...)`` (``(..., 1)`` with ``keepdim``).
     """
     _check_pair(x, u, "x", "u")
-    return _tangent_norm(x, u, _c(c, x), keepdim)
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    _finite((u, "u"))
+    return _tangent_norm(x, u, cc, keepdim)
 
 
 def mobius_add(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
@@ -420,7 +449,9 @@ def mobius_add(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
     Geometry* (2008).
     """  # noqa: E501
     _check_pair(x, y, "x", "y")
-    return _mobius_add(x, y, _c(c, x))
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"), (y, "y"))
+    return _mobius_add(x, y, cc)
 
 
 def mobius_scalar_mul(r: Tensor | float, x: Tensor, *, c: Curvature) -> Tensor:
@@ -431,7 +462,13 @@ def mobius_scalar_mul(r: Tensor | float, x: Tensor, *, c: Curvature) -> Tensor:
     ``(r1 r2) (x) x = r1 (x) (r2 (x) x)``, ``1 (x) x = x``.
     """
     _check_point(x, "x")
-    return _mobius_scalar_mul(r, x, _c(c, x))
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    if isinstance(r, Tensor):
+        _finite((r, "r"))
+    elif not math.isfinite(float(r)):
+        raise ValueError(f"r must be finite, got {r!r}")
+    return _mobius_scalar_mul(r, x, cc)
 
 
 def mobius_matvec(M: Tensor, x: Tensor, *, c: Curvature) -> Tensor:
@@ -448,7 +485,10 @@ def mobius_matvec(M: Tensor, x: Tensor, *, c: Curvature) -> Tensor:
             f"M must have shape (out, {x.shape[-1]}) or (..., out, {x.shape[-1]}) to act on x "
             f"of shape {tuple(x.shape)}, got {got}"
         )
-    return _mobius_matvec(M, x, _c(c, x))
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    _finite((M, "M"))
+    return _mobius_matvec(M, x, cc)
 
 
 def expmap0(u: Tensor, *, c: Curvature) -> Tensor:
@@ -458,7 +498,9 @@ def expmap0(u: Tensor, *, c: Curvature) -> Tensor:
     projected to at most ``1 - eps`` of the radius, so huge ``u`` gives a finite point.
     """
     _check_point(u, "u")
-    return _expmap0(u, _c(c, u))
+    cc = _c(c, u)
+    _finite((u, "u"))
+    return _expmap0(u, cc)
 
 
 def logmap0(y: Tensor, *, c: Curvature) -> Tensor:
@@ -468,7 +510,9 @@ def logmap0(y: Tensor, *, c: Curvature) -> Tensor:
     finite on the boundary.
     """
     _check_point(y, "y")
-    return _logmap0(y, _c(c, y))
+    cc = _c(c, y)
+    _on_ball(c, (y, "y"))
+    return _logmap0(y, cc)
 
 
 def expmap(x: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
@@ -477,7 +521,10 @@ def expmap(x: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
     ``x, u: (..., D) -> (..., D)``; ``u`` is a tangent vector at ``x``.
     """
     _check_pair(x, u, "x", "u")
-    return _expmap(x, u, _c(c, x))
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    _finite((u, "u"))
+    return _expmap(x, u, cc)
 
 
 def logmap(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
@@ -488,7 +535,9 @@ def logmap(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
     ``-x (+) y`` without cancellation), so ``|log_x y|_x = d(x, y)`` to rounding.
     """  # noqa: E501
     _check_pair(x, y, "x", "y")
-    return _logmap(x, y, _c(c, x))
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"), (y, "y"))
+    return _logmap(x, y, cc)
 
 
 def dist(x: Tensor, y: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
@@ -499,7 +548,9 @@ def dist(x: Tensor, y: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor
     accurate to the input rounding for close points near the boundary.
     """
     _check_pair(x, y, "x", "y")
-    return _dist(x, y, _c(c, x), keepdim)
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"), (y, "y"))
+    return _dist(x, y, cc, keepdim)
 
 
 def gyration(u: Tensor, v: Tensor, w: Tensor, *, c: Curvature) -> Tensor:
@@ -510,7 +561,10 @@ def gyration(u: Tensor, v: Tensor, w: Tensor, *, c: Curvature) -> Tensor:
     """
     _check_pair(u, v, "u", "v")
     _check_pair(u, w, "u", "w")
-    return _gyration(u, v, w, _c(c, u))
+    cc = _c(c, u)
+    _on_ball(c, (u, "u"), (v, "v"))
+    _finite((w, "w"))
+    return _gyration(u, v, w, cc)
 
 
 def transp(x: Tensor, y: Tensor, v: Tensor, *, c: Curvature) -> Tensor:
@@ -520,7 +574,10 @@ def transp(x: Tensor, y: Tensor, v: Tensor, *, c: Curvature) -> Tensor:
     """  # noqa: E501
     _check_pair(x, y, "x", "y")
     _check_pair(x, v, "x", "v")
-    return _transp(x, y, v, _c(c, x))
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"), (y, "y"))
+    _finite((v, "v"))
+    return _transp(x, y, v, cc)
 
 
 def transp0(y: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
@@ -529,7 +586,10 @@ def transp0(y: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
     ``y, u: (..., D) -> (..., D)``.
     """
     _check_pair(y, u, "y", "u")
-    return _transp0(y, u, _c(c, y))
+    cc = _c(c, y)
+    _on_ball(c, (y, "y"))
+    _finite((u, "u"))
+    return _transp0(y, u, cc)
 
 
 def egrad2rgrad(x: Tensor, g: Tensor, *, c: Curvature) -> Tensor:
@@ -538,7 +598,10 @@ def egrad2rgrad(x: Tensor, g: Tensor, *, c: Curvature) -> Tensor:
     ``x, g: (..., D) -> (..., D)``.
     """
     _check_pair(x, g, "x", "g")
-    return _egrad2rgrad(x, g, _c(c, x))
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    _finite((g, "g"))
+    return _egrad2rgrad(x, g, cc)
 
 
 def poincare_to_klein(x: Tensor, *, c: Curvature) -> Tensor:
@@ -547,7 +610,9 @@ def poincare_to_klein(x: Tensor, *, c: Curvature) -> Tensor:
     ``x: (..., D) -> (..., D)``.
     """
     _check_point(x, "x")
-    return _poincare_to_klein(x, _c(c, x))
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    return _poincare_to_klein(x, cc)
 
 
 def klein_to_poincare(k: Tensor, *, c: Curvature) -> Tensor:
@@ -556,7 +621,9 @@ def klein_to_poincare(k: Tensor, *, c: Curvature) -> Tensor:
     ``k: (..., D) -> (..., D)``.
     """
     _check_point(k, "k")
-    return _klein_to_poincare(k, _c(c, k))
+    cc = _c(c, k)
+    _on_ball(c, (k, "k"))  # the Klein ball has the same radius
+    return _klein_to_poincare(k, cc)
 
 
 def _check_midpoint(x: Tensor, weights: Tensor | None, dim: int) -> int:
@@ -600,7 +667,11 @@ def einstein_midpoint(
     the origin.
     """  # noqa: E501
     dim = _check_midpoint(x, weights, dim)
-    return _einstein_midpoint(x, weights, _c(c, x), dim, keepdim)
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    if weights is not None:
+        V.check_weights(weights)
+    return _einstein_midpoint(x, weights, cc, dim, keepdim)
 
 
 # --------------------------------------------------------------------------------------------
@@ -713,4 +784,6 @@ def cdist(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
     builds it.
     """
     _check_point_sets(x, y, "x", "y")
-    return _cdist(x, y, _c(c, x))
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"), (y, "y"))
+    return _cdist(x, y, cc)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from torch import Tensor
 
 from ..manifolds import Manifold
+from ..manifolds import validation as V
 
 
 def check_manifold(manifold: object, name: str = "manifold") -> Manifold:
@@ -43,4 +44,12 @@ def check_feature_map(x: object, name: str, channels: int) -> Tensor:
         raise ValueError(f"{name} must be a feature map of shape (B, {channels}, H, W), got {got}")
     if not x.is_floating_point():
         raise ValueError(f"{name} must be a floating-point tensor, got dtype {x.dtype}")
+    return x
+
+
+def check_on(manifold: Manifold, x: Tensor, name: str) -> Tensor:
+    """The value check of a layer input: ``manifold.check_point(x, name)`` when checks are on
+    (:func:`hypergeo.set_default_validate_args`), so the error names the user's argument."""
+    if V.active():
+        manifold.check_point(x, name)
     return x

@@ -165,63 +165,148 @@ def fast_midpoint_plan(dtype: torch.dtype) -> tuple[torch.dtype, float]:
     return work, math.sqrt(1.0 - L_min)
 
 
+class Neighbourhoods:
+    """Dense neighbour lists ``idx: (..., N, k)`` (optionally weighted ``(..., N, k)``): the
+    sums, gathers and reductions the midpoint kernel needs, so one kernel serves both
+    graph layouts (see :class:`EdgeList`)."""
+
+    def __init__(self, idx: Tensor, weights: Tensor | None) -> None:
+        self.idx, self.w = idx, weights
+
+    def sum(self, values: Tensor, w: Tensor | None) -> Tensor:
+        """``out_i = sum_{j in N(i)} w_ij values_j``: ``(..., M, F) -> (..., N, F)``."""
+        return neighbour_sum(values, self.idx, w)
+
+    def gather(self, values: Tensor) -> Tensor:
+        """Per-edge source values ``(..., M, F) -> (..., N, k, F)``."""
+        return knn_gather(values, self.idx)
+
+    def reduce(self, per_edge: Tensor) -> Tensor:
+        """Per-edge values ``(..., N, k, F)`` summed to their targets ``(..., N, F)``."""
+        return per_edge.sum(dim=-2)
+
+    def spread(self, per_target: Tensor) -> Tensor:
+        """Per-target values ``(..., N, F)`` broadcast to the edges ``(..., N, 1, F)``."""
+        return per_target.unsqueeze(-2)
+
+    def edge_weights(self, w: Tensor) -> Tensor:
+        """Weights as a factor of per-edge values ``(..., N, k, 1)``."""
+        return w.unsqueeze(-1)
+
+    def total_weight(self, w: Tensor | None, like: Tensor) -> Tensor | float:
+        """``W_i = sum_j w_ij`` (``k`` unweighted) as ``(..., N, 1)``."""
+        return float(self.idx.shape[-1]) if w is None else w.sum(dim=-1, keepdim=True)
+
+
+class EdgeList:
+    """A PyG edge list ``src -> dst`` (``(E,)`` int64 each) into ``num_targets`` points, with
+    optional weights ``(E,)`` or ``(..., E)``: the :class:`Neighbourhoods` interface in
+    ``O(E)`` memory (``index_add`` over the edges, no padding to the largest degree)."""
+
+    def __init__(self, src: Tensor, dst: Tensor, num_targets: int, weights: Tensor | None) -> None:
+        self.src, self.dst, self.n, self.w = src, dst, num_targets, weights
+
+    def _scatter(self, per_edge: Tensor) -> Tensor:
+        out = per_edge.new_zeros(*per_edge.shape[:-2], self.n, per_edge.shape[-1])
+        return out.index_add_(-2, self.dst, per_edge)
+
+    def sum(self, values: Tensor, w: Tensor | None) -> Tensor:
+        per_edge = values.index_select(-2, self.src)
+        if w is not None:
+            per_edge = per_edge * w.unsqueeze(-1)
+        return self._scatter(per_edge)
+
+    def gather(self, values: Tensor) -> Tensor:
+        return values.index_select(-2, self.src)
+
+    def reduce(self, per_edge: Tensor) -> Tensor:
+        return self._scatter(per_edge)
+
+    def spread(self, per_target: Tensor) -> Tensor:
+        return per_target.index_select(-2, self.dst)
+
+    def edge_weights(self, w: Tensor) -> Tensor:
+        return w.unsqueeze(-1)
+
+    def total_weight(self, w: Tensor | None, like: Tensor) -> Tensor:
+        ones = torch.ones(self.src.numel(), 1, dtype=like.dtype, device=like.device)
+        return self._scatter(ones if w is None else w.unsqueeze(-1).to(like.dtype))
+
+
 def neighbour_midpoint_ball(x: Tensor, idx: Tensor, weights: Tensor | None, c: Tensor) -> Tensor:
-    r"""Einstein midpoint of every k-neighbourhood, ``x: (B, M, D)``, ``idx: (B, N, k)``.
+    r"""Einstein midpoint of every k-neighbourhood, ``x: (B, M, D)``, ``idx: (B, N, k)``,
+    ``weights: (B, N, k)`` or ``None`` ``-> (B, N, D)``; see :func:`midpoint_ball`."""
+    return midpoint_ball(x, Neighbourhoods(idx, weights), c)
+
+
+def edge_midpoint_ball(
+    x: Tensor, src: Tensor, dst: Tensor, num_targets: int, weights: Tensor | None, c: Tensor
+) -> Tensor:
+    r"""Einstein midpoint of the sources of each target's edges, ``x: (..., M, D)``,
+    ``src, dst: (E,)`` ``-> (..., num_targets, D)`` (the origin for a target without
+    edges); see :func:`midpoint_ball`."""
+    return midpoint_ball(x, EdgeList(src, dst, num_targets, weights), c)
+
+
+def midpoint_ball(x: Tensor, nb: Neighbourhoods | EdgeList, c: Tensor) -> Tensor:
+    r"""Einstein midpoint of every neighbourhood of ``nb`` over the points ``x: (..., M, D)``.
 
     The cancellation-free form of :func:`hypergeo.poincare.einstein_midpoint`: with
     ``a_j = w_j / L_j``, ``A = sum a_j``, ``W = sum w_j``, ``S = sum a_j x_j``,
     ``xbar = S / A``: ``m = 2 S / (sum a_j (1 + c|x_j|^2) + sqrt(W^2 + 4 c A sum a_j
     |x_j - xbar|^2))``, projected. All per-point factors are computed once per point. When
     every point has ``s|x|`` within :func:`fast_midpoint_plan`'s radius, the neighbourhood
-    sums are one sparse product (:func:`neighbour_sum`) of ``[x/L, 1/L, (1 + c|x|^2)/L,
-    |x|^2/L]`` in float64 and the spread is ``sum a|x|^2 - A|xbar|^2``;
-    otherwise the spread is summed edge by edge in the input dtype.
-    ``weights: (B, N, k)`` or ``None`` ``-> (B, N, D)``.
+    sums are one sparse product (:func:`neighbour_sum`, or one ``index_add`` over an edge
+    list) of ``[x/L, 1/L, (1 + c|x|^2)/L, |x|^2/L]`` in float64 and the spread is
+    ``sum a|x|^2 - A|xbar|^2``; otherwise the spread is summed edge by edge in the input dtype.
     """
     work, r_fast = fast_midpoint_plan(x.dtype)
     s = c.sqrt()
     r = s * torch.linalg.vector_norm(x, dim=-1, keepdim=True)
     if r.numel() == 0 or bool(r.max() <= r_fast):
         xw, cw, rw = x.to(work), c.to(work), r.to(work)
-        ww = None if weights is None else weights.to(work)
+        ww = None if nb.w is None else nb.w.to(work)
         invL = 1.0 / ((1.0 - rw) * (1.0 + rw))
         per_point = torch.cat([invL * xw, invL, invL * (1 + rw * rw), invL * (rw * rw) / cw], -1)
-        sums = neighbour_sum(per_point, idx, ww)  # (B, N, D + 3)
+        sums = nb.sum(per_point, ww)  # (..., N, D + 3)
         D = x.shape[-1]
         S, A = sums[..., :D], sums[..., D : D + 1]
         Dsum, S2 = sums[..., D + 1 : D + 2], sums[..., D + 2 :]
         spread = (S2 - (S * S).sum(dim=-1, keepdim=True) / A.clamp_min(1e-300)).clamp_min(0.0)
-        m = _midpoint_from_sums(S, A, Dsum, spread, ww, idx.shape[-1], cw).to(x.dtype)
+        m = _midpoint_from_sums(S, A, Dsum, spread, nb.total_weight(ww, xw), cw).to(x.dtype)
     else:
-        m = _midpoint_exact(x, r, idx, weights, c)
+        m = _midpoint_exact(x, r, nb, c)
     eps = torch.finfo(x.dtype).eps
     rm = (s * torch.linalg.vector_norm(m, dim=-1, keepdim=True)).clamp_min(_tiny(x.dtype))
     return m * torch.where(rm > 1.0 - eps, (1.0 - eps) / rm, torch.ones_like(rm))
 
 
 def _midpoint_from_sums(
-    S: Tensor, A: Tensor, Dsum: Tensor, spread: Tensor, w: Tensor | None, k: int, c: Tensor
+    S: Tensor, A: Tensor, Dsum: Tensor, spread: Tensor, W: Tensor | float, c: Tensor
 ) -> Tensor:
-    """``2 S / (D + sqrt(W^2 + 4 c A spread))`` with ``W = sum w`` (``k`` unweighted)."""
+    """``2 S / (D + sqrt(W^2 + 4 c A spread))`` with ``W = sum w``."""
     tiny = torch.finfo(S.dtype).tiny
-    W = float(k) if w is None else w.sum(dim=-1, keepdim=True)
     A = torch.where(A.abs() < tiny, torch.full_like(A, tiny), A)
     Q = (W * W + 4 * c * A * spread).clamp_min(tiny)
     return 2 * S / (Dsum + torch.sqrt(Q))
 
 
-def _midpoint_exact(x: Tensor, r: Tensor, idx: Tensor, w: Tensor | None, c: Tensor) -> Tensor:
+def _midpoint_exact(x: Tensor, r: Tensor, nb: Neighbourhoods | EdgeList, c: Tensor) -> Tensor:
     """The edge-by-edge spread, for neighbourhoods within rounding of the boundary."""
     eps = torch.finfo(x.dtype).eps
     D = x.shape[-1]
     invL = 1.0 / ((1.0 - r).clamp_min(eps / 2) * (1.0 + r))
-    g = knn_gather(torch.cat([x, invL, invL * (1 + r * r)], dim=-1), idx)  # (B, N, k, D + 2)
-    xg, a, d = g[..., :D], g[..., D], g[..., D + 1]
+    g = nb.gather(torch.cat([x, invL, invL * (1 + r * r)], dim=-1))  # per edge (..., D + 2)
+    xg, a, d = g[..., :D], g[..., D : D + 1], g[..., D + 1 :]
+    w = nb.w
     if w is not None:
-        a, d = a * w, d * w
-    A = a.sum(dim=-1, keepdim=True)
+        we = nb.edge_weights(w.to(x.dtype))
+        a, d = a * we, d * we
+    A = nb.reduce(a)
     tiny = torch.finfo(x.dtype).tiny
-    S = (a.unsqueeze(-1) * xg).sum(dim=-2)  # (B, N, D)
-    diff = xg - (S / torch.where(A.abs() < tiny, torch.full_like(A, tiny), A)).unsqueeze(-2)
-    spread = (a * (diff * diff).sum(dim=-1)).sum(dim=-1, keepdim=True)
-    return _midpoint_from_sums(S, A, d.sum(dim=-1, keepdim=True), spread, w, idx.shape[-1], c)
+    S = nb.reduce(a * xg)  # (..., N, D)
+    xbar = S / torch.where(A.abs() < tiny, torch.full_like(A, tiny), A)
+    diff = xg - nb.spread(xbar)
+    spread = nb.reduce(a * (diff * diff).sum(dim=-1, keepdim=True))
+    W = nb.total_weight(None if w is None else w.to(x.dtype), x)
+    return _midpoint_from_sums(S, A, nb.reduce(d), spread, W, c)

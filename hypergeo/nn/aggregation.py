@@ -6,11 +6,13 @@ import torch
 from torch import Tensor
 
 from ..graph import knn_gather
+from ..graph.batch import check_edge_index, edge_index_to_neighbours
 from ..manifolds import Euclidean, Manifold, PoincareBall
-from ._checks import check_manifold
-from ._fused import neighbour_midpoint_ball, neighbour_sum
+from ..manifolds import validation as V
+from ._checks import check_manifold, check_on
+from ._fused import EdgeList, edge_midpoint_ball, neighbour_midpoint_ball, neighbour_sum
 
-__all__ = ["einstein_midpoint", "neighbour_midpoint"]
+__all__ = ["edge_midpoint", "einstein_midpoint", "neighbour_midpoint"]
 
 
 def _mask_weights(mask: Tensor | None, weights: Tensor | None, like: Tensor) -> Tensor | None:
@@ -102,4 +104,67 @@ def neighbour_midpoint(
         tiny = torch.finfo(x.dtype).tiny
         den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
         return neighbour_sum(x, idx, w) / den
+    return manifold.einstein_midpoint(knn_gather(x, idx), w, dim=-2)
+
+
+def edge_midpoint(
+    x: Tensor,
+    edge_index: Tensor,
+    *,
+    manifold: Manifold,
+    weights: Tensor | None = None,
+    num_nodes: int | None = None,
+) -> Tensor:
+    r"""Aggregate each target's incoming messages of a PyG edge list by their Einstein midpoint.
+
+    .. math::
+        m_i = \operatorname{mid}_c\{x_j : (j \to i) \in E\}
+        \quad (\text{the weighted mean under } \texttt{Euclidean()})
+
+    Messages flow from ``edge_index[0]`` (source ``j``) to ``edge_index[1]`` (target ``i``),
+    PyG's ``flow="source_to_target"``; the midpoint is that of
+    :func:`hypergeo.poincare.einstein_midpoint` (ball of curvature ``-c``) in the
+    cancellation-free form of :func:`neighbour_midpoint`, computed with one ``index_add``
+    over the edges (``O(E)`` memory, no padding to the largest degree). A target without
+    incoming edges gets the origin. Self loops are not added (see
+    :func:`hypergeo.graph.add_remaining_self_loops`).
+
+    Args:
+        x: points ``(..., N, D)`` (PyG: ``(N, D)``; leading axes share the graph).
+        edge_index: ``(2, E)`` int64 indices into ``x``'s points axis.
+        manifold: the manifold of ``x``.
+        weights: optional non-negative per-edge weights ``(E,)``.
+        num_nodes: number of targets; default ``N``.
+
+    Shapes:
+        ``-> (..., num_nodes, D)``.
+    """
+    check_manifold(manifold)
+    if not (isinstance(x, Tensor) and x.is_floating_point() and x.dim() >= 2):
+        got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+        raise ValueError(f"x must be a floating-point tensor of shape (..., N, D), got {got}")
+    e = check_edge_index(edge_index, x.shape[-2])
+    n = x.shape[-2] if num_nodes is None else int(num_nodes)
+    if e.numel() and int(e[1].max()) >= n:
+        raise ValueError(f"edge_index targets must be < num_nodes = {n}, got {int(e[1].max())}")
+    if weights is not None:
+        if not isinstance(weights, Tensor) or weights.shape != e.shape[1:]:
+            got = tuple(weights.shape) if isinstance(weights, Tensor) else type(weights).__name__
+            raise ValueError(f"weights must have shape (E,) = ({e.shape[1]},), got {got}")
+        V.check_weights(weights)
+    check_on(manifold, x, "x")
+    src, dst = e[0], e[1]
+    if isinstance(manifold, PoincareBall):
+        return edge_midpoint_ball(x, src, dst, n, weights, manifold._curv(x))
+    if isinstance(manifold, Euclidean):
+        nb = EdgeList(src, dst, n, None if weights is None else weights.to(x.dtype))
+        den = nb.total_weight(nb.w, x)
+        tiny = torch.finfo(x.dtype).tiny
+        den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
+        return nb.sum(x, nb.w) / den
+    idx, mask = edge_index_to_neighbours(e, n)
+    w = mask.to(x.dtype)
+    if weights is not None:  # the weight of each kept entry, in the converter's order
+        order = torch.argsort(dst, stable=True)
+        w = w.masked_scatter(mask, weights.to(x.dtype)[order])
     return manifold.einstein_midpoint(knn_gather(x, idx), w, dim=-2)

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import torch
 from torch import Tensor, nn
 
-from ..graph import knn_indices
+from ..graph import knn_graph, knn_indices
+from ..graph.batch import add_remaining_self_loops, check_batch, check_edge_index
 from ..manifolds import Manifold
-from ._checks import check_features, check_manifold, check_positive_int
+from ..manifolds import validation as V
+from ._checks import check_features, check_manifold, check_on, check_positive_int
 from .activation import HypAct
-from .aggregation import neighbour_midpoint
+from .aggregation import edge_midpoint, neighbour_midpoint
 from .linear import MobiusLinear
 from .mesh import faces_to_neighbours
 
@@ -28,19 +31,33 @@ class DHGC(nn.Module):
             \big(W \otimes_c x_j \oplus_c b\big)\Big),
 
     with ``mid`` the Einstein midpoint, ``sigma^B = exp_0 o act o log_0`` (:class:`HypAct`)
-    and the graph rebuilt from the current features in every layer (as DGCNN does in
-    Euclidean space). ``N(i)`` contains ``i`` itself (its distance 0 makes it the first
-    neighbour). With ``manifold=Euclidean()`` the layer is
-    ``x_i' = act(mean_{j in N(i)} (W x_j + b))`` on the L2 kNN graph.
+    and the graph rebuilt from the current features in every layer (as DGCNN /
+    ``torch_geometric.nn.DynamicEdgeConv`` do in Euclidean space). ``N(i)`` contains ``i``
+    itself (its distance 0 makes it the first neighbour). With ``manifold=Euclidean()`` the
+    layer is ``x_i' = act(mean_{j in N(i)} (W x_j + b))`` on the L2 kNN graph.
 
-    A fixed graph replaces the dynamic one either per call (``idx``/``mask`` in
-    :meth:`forward`) or for good (``faces=`` here: the mesh's 1-rings with self, padded and
-    masked, see :func:`faces_to_neighbours`).
+    The graph, per call (:meth:`forward`), in PyTorch Geometric's layouts:
+
+    - **dynamic, dense**: ``x: (B, N, D_in)`` (any leading axes), kNN within each cloud;
+      ``point_mask: (B, N)`` bool marks the real points of padded clouds (padding is never a
+      neighbour and its output rows are the origin).
+    - **dynamic, ragged** (``DynamicEdgeConv(x, batch)``): ``x: (P, D_in)`` with
+      ``batch: (P,)`` int64 graph ids in any order; kNN within each graph only.
+    - **given graph** (``EdgeConv(x, edge_index)``): ``edge_index: (2, E)`` int64, messages
+      from ``edge_index[0]`` to ``edge_index[1]``; each node's own message is included
+      (``add_self_loops=True``, the dynamic graph's self-neighbour): a hyperbolic GCN on any
+      fixed graph (citation graphs, meshes, trees). Leading axes of ``x`` share the graph.
+    - **given neighbour lists**: ``idx: (B or 1, N, K)`` int64 with ``mask`` (as produced by
+      :func:`hypergeo.graph.edge_index_to_neighbours`), or a fixed mesh (``faces=`` here).
+
+    On the dynamic graphs a graph with fewer than ``k`` points gives each point all points of
+    its graph (PyG's convention for ``knn_graph``).
 
     Args:
         in_dim: input feature dimension ``D_in``.
         out_dim: output feature dimension ``D_out``.
-        k: neighbours per vertex (the vertex included), ``1 <= k <= N``.
+        k: neighbours per point of the dynamic graph (the point included), or ``None`` for a
+            layer used only on given graphs.
         manifold: ``PoincareBall(...)`` (curvature ``-c``, optionally learnable) or
             ``Euclidean()``; input points lie on it.
         act: the tangent-space non-linearity. Default ``nn.LeakyReLU(0.2)`` (DGCNN's).
@@ -48,28 +65,43 @@ class DHGC(nn.Module):
             ``manifold``.
         bias: Möbius bias in the transform. Default ``True``.
         faces: optional ``(F, 3)`` mesh faces: use their fixed 1-ring graph instead of kNN.
+        add_self_loops: add each node's self loop to a given ``edge_index`` where it has
+            none. Default ``True``.
 
     Shapes:
-        ``x: (B, N, D_in)`` points (any leading axes) ``-> (B, N, D_out)`` points;
-        ``idx: (B or 1, N, K)`` int64, ``mask: (B or 1, N, K)`` bool.
+        ``x: (..., N, D_in)`` or ``(P, D_in)`` points ``-> (..., N, D_out)`` / ``(P, D_out)``
+        points.
+
+    Example:
+        >>> import torch, hypergeo
+        >>> ball = hypergeo.PoincareBall()
+        >>> conv = hypergeo.nn.DHGC(3, 16, k=4, manifold=ball)
+        >>> x = ball.expmap0(0.3 * torch.randn(10, 3))  # two graphs, PyG layout
+        >>> conv(x, batch=torch.tensor([0] * 6 + [1] * 4)).shape
+        torch.Size([10, 16])
+        >>> edge_index = torch.tensor([[0, 1, 2], [1, 2, 0]])  # a fixed graph
+        >>> conv(x[:3], edge_index).shape
+        torch.Size([3, 16])
     """
 
     def __init__(
         self,
         in_dim: int,
         out_dim: int,
-        k: int,
+        k: int | None,
         manifold: Manifold,
         act: nn.Module | Callable[[Tensor], Tensor] | None = None,
         manifold_out: Manifold | None = None,
         bias: bool = True,
         faces: Tensor | None = None,
+        add_self_loops: bool = True,
     ) -> None:
         super().__init__()
         self.in_dim = check_positive_int(in_dim, "in_dim")
         self.out_dim = check_positive_int(out_dim, "out_dim")
-        self.k = check_positive_int(k, "k")
+        self.k = None if k is None else check_positive_int(k, "k")
         self.manifold = check_manifold(manifold)
+        self.add_self_loops = bool(add_self_loops)
         self.linear = MobiusLinear(in_dim, out_dim, self.manifold, bias=bias)
         self.act = HypAct(nn.LeakyReLU(0.2) if act is None else act, self.manifold, manifold_out)
         self.manifold_out = self.act.manifold_out
@@ -85,46 +117,156 @@ class DHGC(nn.Module):
         """Re-initialise the Möbius transform."""
         self.linear.reset_parameters()
 
+    def _k(self) -> int:
+        if self.k is None:
+            raise ValueError(
+                "this DHGC was built with k=None (given graphs only): pass edge_index= or "
+                "idx=, or build it with k for the dynamic kNN graph"
+            )
+        return self.k
+
     def neighbours(self, x: Tensor) -> Tensor:
         """The dynamic graph: ``idx (..., N, k)`` of the geodesic kNN of ``x`` (self included)."""
-        if self.k > x.shape[-2]:
+        k = self._k()
+        if k > x.shape[-2]:
             raise ValueError(
                 f"k must be <= the number of points N = {x.shape[-2]} of x (shape "
-                f"{tuple(x.shape)}), got k={self.k}"
+                f"{tuple(x.shape)}), got k={k}; pass point_mask or batch for clouds of "
+                f"different sizes"
             )
-        return knn_indices(x.detach(), self.k, manifold=self.manifold, sort=False)
+        return knn_indices(x.detach(), k, manifold=self.manifold, sort=False)
 
-    def forward(self, x: Tensor, idx: Tensor | None = None, mask: Tensor | None = None) -> Tensor:
-        """Convolve points ``x: (B, N, in_dim)``; ``idx``/``mask`` give a fixed graph."""
-        check_features(x, "x", self.in_dim)
-        if idx is None and mask is not None:
+    def forward(
+        self,
+        x: Tensor,
+        edge_index: Tensor | None = None,
+        batch: Tensor | None = None,
+        *,
+        idx: Tensor | None = None,
+        mask: Tensor | None = None,
+        point_mask: Tensor | None = None,
+    ) -> Tensor:
+        """Convolve points ``x``; the graph is dynamic unless ``edge_index`` / ``idx`` /
+        ``faces`` give one (see the class docstring for the layouts)."""
+        check_features(x, "x", self.in_dim, min_ndim=2)
+        given = [
+            n
+            for n, v in (
+                ("edge_index", edge_index),
+                ("batch", batch),
+                ("idx", idx),
+                ("point_mask", point_mask),
+            )
+            if v is not None
+        ]
+        if len(given) > 1:
+            raise ValueError(
+                f"pass at most one of edge_index, batch, idx and point_mask, got {given} "
+                "(a given graph needs no batch: its edges never cross graphs)"
+            )
+        if mask is not None and idx is None:
             raise ValueError("mask was given without idx; pass the neighbour indices too")
-        if idx is None and self.graph_idx is not None:
-            if self.graph_idx.shape[0] != x.shape[-2]:
-                raise ValueError(
-                    f"x must have N = {self.graph_idx.shape[0]} points (the mesh given as "
-                    f"faces), got shape {tuple(x.shape)}"
-                )
-            idx, mask = self.graph_idx, self.graph_mask
-        if idx is None:
-            idx = self.neighbours(x)
-        elif (
+        check_on(self.manifold, x, "x")
+        with V.trusted():
+            if edge_index is not None:
+                return self._edges(x, edge_index)
+            if batch is not None:
+                return self._ragged(x, batch)
+            if point_mask is not None:
+                return self._masked(x, point_mask)
+            if idx is None and self.graph_idx is not None:
+                if self.graph_idx.shape[0] != x.shape[-2]:
+                    raise ValueError(
+                        f"x must have N = {self.graph_idx.shape[0]} points (the mesh given as "
+                        f"faces), got shape {tuple(x.shape)}"
+                    )
+                idx, mask = self.graph_idx, self.graph_mask
+            elif idx is None:
+                idx = self.neighbours(x)
+            else:
+                idx, mask = self._check_idx(x, idx, mask)
+            return self.act(
+                neighbour_midpoint(self.linear(x), idx, manifold=self.manifold, mask=mask)
+            )
+
+    def _check_idx(
+        self, x: Tensor, idx: Tensor, mask: Tensor | None
+    ) -> tuple[Tensor, Tensor | None]:
+        N = x.shape[-2]
+        if (
             not isinstance(idx, Tensor)
             or idx.dim() < 2
-            or idx.shape[-2] != x.shape[-2]
+            or idx.shape[-2] != N
             or idx.is_floating_point()
+            or idx.dtype == torch.bool
         ):
-            got = tuple(idx.shape) if isinstance(idx, Tensor) else type(idx).__name__
+            got = (
+                f"shape {tuple(idx.shape)}, dtype {idx.dtype}"
+                if isinstance(idx, Tensor)
+                else type(idx).__name__
+            )
             raise ValueError(
-                f"idx must be integer neighbour indices of shape (B or 1, {x.shape[-2]}, K), "
+                f"idx must be integer neighbour indices of shape (B or 1, {N}, K) for x of shape "
+                f"{tuple(x.shape)}, got {got}"
+            )
+        if idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= N):
+            raise ValueError(
+                f"idx must hold point indices in [0, {N}) for x of shape {tuple(x.shape)}, got "
+                f"values in [{int(idx.min())}, {int(idx.max())}]"
+            )
+        if mask is not None and (
+            not isinstance(mask, Tensor)
+            or mask.dtype != torch.bool
+            or mask.shape[-2:] != idx.shape[-2:]
+        ):
+            got = (
+                f"{mask.dtype} {tuple(mask.shape)}"
+                if isinstance(mask, Tensor)
+                else type(mask).__name__
+            )
+            raise ValueError(
+                f"mask must be a bool tensor of idx's shape {tuple(idx.shape)}, got {got}"
+            )
+        return idx.to(torch.int64), mask
+
+    def _edges(self, x: Tensor, edge_index: Tensor) -> Tensor:
+        N = x.shape[-2]
+        e = check_edge_index(edge_index, N)
+        if self.add_self_loops:
+            e = add_remaining_self_loops(e, N)
+        return self.act(edge_midpoint(self.linear(x), e, manifold=self.manifold))
+
+    def _ragged(self, x: Tensor, batch: Tensor) -> Tensor:
+        if x.dim() != 2:
+            raise ValueError(
+                f"x must have shape (P, {self.in_dim}) (flat points of all graphs) with batch, "
+                f"got {tuple(x.shape)}; dense clouds (B, N, D) take point_mask instead"
+            )
+        b = check_batch(batch, x.shape[0], x.device)
+        e = knn_graph(x.detach(), self._k(), b, loop=True, manifold=self.manifold)
+        return self.act(edge_midpoint(self.linear(x), e, manifold=self.manifold))
+
+    def _masked(self, x: Tensor, point_mask: Tensor) -> Tensor:
+        if (
+            not isinstance(point_mask, Tensor)
+            or point_mask.dtype != torch.bool
+            or point_mask.shape != x.shape[:-1]
+        ):
+            got = (
+                f"{point_mask.dtype} {tuple(point_mask.shape)}"
+                if isinstance(point_mask, Tensor)
+                else type(point_mask).__name__
+            )
+            raise ValueError(
+                f"point_mask must be a bool tensor of shape x.shape[:-1] = {tuple(x.shape[:-1])}, "
                 f"got {got}"
             )
-        if mask is not None and (not isinstance(mask, Tensor) or mask.shape[-2:] != idx.shape[-2:]):
-            got = tuple(mask.shape) if isinstance(mask, Tensor) else type(mask).__name__
-            raise ValueError(f"mask must have the shape of idx {tuple(idx.shape)}, got {got}")
-        h = self.linear(x)
-        agg = neighbour_midpoint(h, idx, manifold=self.manifold, mask=mask)
-        return self.act(agg)
+        # the real points as a flat ragged batch, convolved, and put back (padding: origin)
+        lead = point_mask.shape[:-1]
+        cloud = torch.arange(point_mask[..., 0].numel(), device=x.device).view(lead)
+        cloud = cloud.unsqueeze(-1).expand(point_mask.shape)[point_mask]
+        out = self._ragged(x[point_mask], cloud)
+        return out.new_zeros(*x.shape[:-1], self.out_dim).index_put((point_mask,), out)
 
     def __repr__(self) -> str:
         graph = "mesh" if self.graph_idx is not None else "dynamic"

@@ -76,10 +76,10 @@ def test_fixed_graph_by_idx_and_by_faces() -> None:
     idx, mask = faces_to_neighbours(faces)
     free = DHGC(3, 2, k=2, manifold=ball).double()
     free.load_state_dict(layer.state_dict())
-    torch.testing.assert_close(free(x, idx.unsqueeze(0), mask.unsqueeze(0)), y)
+    torch.testing.assert_close(free(x, idx=idx.unsqueeze(0), mask=mask.unsqueeze(0)), y)
     # a per-call graph with fewer neighbours changes the result
     small = torch.tensor([[[0, 1], [1, 2], [2, 3], [3, 0]]])
-    assert not torch.allclose(free(x, small), y)
+    assert not torch.allclose(free(x, idx=small), y)
     assert "graph=mesh" in repr(layer)
 
 

@@ -112,7 +112,7 @@ def test_neighbour_midpoint_ball_identical_points_near_boundary(dtype) -> None:
 
 @pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
 def test_fast_and_exact_midpoint_paths_agree(dtype) -> None:
-    from hypergeo.nn._fused import _midpoint_exact, fast_midpoint_plan
+    from hypergeo.nn._fused import Neighbourhoods, _midpoint_exact, fast_midpoint_plan
 
     ball = hypergeo.PoincareBall(c=0.7)
     _, r_fast = fast_midpoint_plan(dtype)
@@ -123,7 +123,8 @@ def test_fast_and_exact_midpoint_paths_agree(dtype) -> None:
     idx = torch.randint(0, 30, (2, 30, 6))
     w = torch.rand(2, 30, 6, dtype=dtype)
     fast = neighbour_midpoint_ball(x, idx, w, c)
-    exact = _midpoint_exact(x.double(), r.double(), idx, w.double(), c.double()).to(dtype)
+    nb = Neighbourhoods(idx, w.double())
+    exact = _midpoint_exact(x.double(), r.double(), nb, c.double()).to(dtype)
     torch.testing.assert_close(fast, exact, rtol=TOL[dtype], atol=TOL[dtype])
 
 
