@@ -5,9 +5,10 @@ Poincaré-ball operations (:mod:`hypergeo.poincare`), manifold objects
 "hyperbolic vs Euclidean" is one argument.
 """
 
-from . import nn, optim
+from . import graph, nn, optim
 from .graph import KNN, knn, knn_gather, knn_graph, knn_indices
 from .manifolds import Euclidean, Manifold, PoincareBall, poincare
+from .manifolds.validation import get_default_validate_args, set_default_validate_args
 
 __version__ = "0.1.0"
 
@@ -17,6 +18,8 @@ __all__ = [
     "Manifold",
     "PoincareBall",
     "__version__",
+    "get_default_validate_args",
+    "graph",
     "knn",
     "knn_gather",
     "knn_graph",
@@ -24,4 +27,5 @@ __all__ = [
     "nn",
     "optim",
     "poincare",
+    "set_default_validate_args",
 ]

@@ -175,7 +175,11 @@ def check_edge_index(
     """Validate a PyG ``edge_index (2, E)`` (integer, indices in ``[0, num_nodes)``); int64."""
     e = _index_tensor(edge_index, name, "(2, E)")
     if e.dim() != 2 or e.shape[0] != 2:
-        hint = "; dense neighbour lists (..., N, k) go in idx= (and mask=)" if e.dim() >= 2 else ""
+        hint = (
+            "; dense neighbour lists (..., N, k) go in idx= (and mask=)"
+            if e.dim() >= 2
+            else "; a (P,) vector of graph ids is a batch (batch=)"
+        )
         raise ValueError(
             f"{name} must have shape (2, E) (PyG: sources in row 0, targets in row 1), got "
             f"shape {tuple(e.shape)}{hint}"

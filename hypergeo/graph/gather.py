@@ -41,6 +41,13 @@ def knn_gather(x: Tensor, idx: Tensor) -> Tensor:
         raise ValueError(f"idx must have shape (..., N, k), got {got}")
     if idx.dtype.is_floating_point or idx.dtype.is_complex or idx.dtype == torch.bool:
         raise ValueError(f"idx must be an integer tensor, got dtype {idx.dtype}")
+    if x.dim() == 2 and idx.dim() == 2 and idx.shape[0] == 2:
+        raise ValueError(
+            f"idx of shape {tuple(idx.shape)} looks like a PyG edge_index (2, E), which is not a "
+            "neighbour list: convert it with hypergeo.graph.edge_index_to_neighbours(edge_index) "
+            "(or aggregate it directly with hypergeo.nn.edge_midpoint); for two query points "
+            "give idx a batch axis, (1, 2, k)"
+        )
     try:
         batch = torch.broadcast_shapes(x.shape[:-2], idx.shape[:-2])
     except RuntimeError:

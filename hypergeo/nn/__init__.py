@@ -7,7 +7,7 @@
 """
 
 from .activation import HypAct
-from .aggregation import einstein_midpoint, neighbour_midpoint
+from .aggregation import edge_midpoint, einstein_midpoint, neighbour_midpoint
 from .concat import beta_concat, beta_concat_scales
 from .dhgc import DHGC
 from .ihgc import IHGC
@@ -25,6 +25,7 @@ __all__ = [
     "beta_concat",
     "beta_concat_scales",
     "clip_features",
+    "edge_midpoint",
     "einstein_midpoint",
     "faces_to_neighbours",
     "neighbour_midpoint",

@@ -7,7 +7,8 @@ from collections.abc import Callable
 from torch import Tensor, nn
 
 from ..manifolds import Manifold
-from ._checks import check_manifold
+from ..manifolds import validation as V
+from ._checks import check_manifold, check_on
 
 __all__ = ["HypAct"]
 
@@ -48,8 +49,13 @@ class HypAct(nn.Module):
         )
 
     def forward(self, x: Tensor) -> Tensor:
-        """``exp_0^out(act(log_0^in(x)))``."""
-        return self.manifold_out.expmap0(self.act(self.manifold_in.logmap0(x)))
+        """``exp_0^out(act(log_0^in(x)))``; ``x: (..., D)`` points of ``manifold_in``."""
+        if not isinstance(x, Tensor) or x.dim() == 0 or not x.is_floating_point():
+            got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+            raise ValueError(f"x must be a floating-point tensor of shape (..., D), got {got}")
+        check_on(self.manifold_in, x, "x")
+        with V.trusted():
+            return self.manifold_out.expmap0(self.act(self.manifold_in.logmap0(x)))
 
     def __repr__(self) -> str:
         out = (

@@ -86,25 +86,32 @@ def neighbour_midpoint(
     and call ``manifold.einstein_midpoint``.
     """
     check_manifold(manifold)
+    if not (isinstance(x, Tensor) and x.is_floating_point() and x.dim() >= 2):
+        got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+        raise ValueError(f"x must be a floating-point tensor of shape (..., M, D), got {got}")
+    if not isinstance(idx, Tensor) or idx.dim() < 2:
+        got = tuple(idx.shape) if isinstance(idx, Tensor) else type(idx).__name__
+        raise ValueError(f"idx must have shape (..., N, k), got {got}")
+    if weights is not None:
+        V.check_weights(weights)
+    check_on(manifold, x, "x")
     w = _mask_weights(mask, weights, x)
     if isinstance(manifold, PoincareBall):
-        if not (isinstance(x, Tensor) and x.is_floating_point() and x.dim() >= 2):
-            got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
-            raise ValueError(f"x must be a floating-point tensor of shape (..., M, D), got {got}")
         if w is not None and w.shape[-1] != idx.shape[-1]:
             raise ValueError(
                 f"weights/mask must have shape (..., N, k) = {tuple(idx.shape)}, got "
                 f"{tuple(w.shape)}"
             )
         return neighbour_midpoint_ball(x, idx, w, manifold._curv(x))
-    if isinstance(manifold, Euclidean) and isinstance(x, Tensor) and x.dim() >= 2:
+    if isinstance(manifold, Euclidean):
         if w is None:
             return neighbour_sum(x, idx, None) / idx.shape[-1]
         den = w.sum(dim=-1, keepdim=True)
         tiny = torch.finfo(x.dtype).tiny
         den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
         return neighbour_sum(x, idx, w) / den
-    return manifold.einstein_midpoint(knn_gather(x, idx), w, dim=-2)
+    with V.trusted():
+        return manifold.einstein_midpoint(knn_gather(x, idx), w, dim=-2)
 
 
 def edge_midpoint(

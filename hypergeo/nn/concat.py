@@ -9,7 +9,8 @@ import torch
 from torch import Tensor
 
 from ..manifolds import Manifold
-from ._checks import check_manifold
+from ..manifolds import validation as V
+from ._checks import check_manifold, check_on
 
 __all__ = ["beta_concat", "beta_concat_scales"]
 
@@ -41,12 +42,22 @@ def beta_concat(xs: Sequence[Tensor], *, manifold: Manifold) -> Tensor:
     check_manifold(manifold)
     if len(xs) == 0:
         raise ValueError("xs must hold at least one tensor, got an empty sequence")
-    shape = torch.broadcast_shapes(*(x.shape[:-1] for x in xs))
+    for i, x in enumerate(xs):
+        if not isinstance(x, Tensor) or x.dim() == 0 or not x.is_floating_point():
+            got = tuple(x.shape) if isinstance(x, Tensor) else type(x).__name__
+            raise ValueError(f"xs[{i}] must be a floating-point tensor (..., n_{i}), got {got}")
+        check_on(manifold, x, f"xs[{i}]")
+    try:
+        shape = torch.broadcast_shapes(*(x.shape[:-1] for x in xs))
+    except RuntimeError:
+        shapes = [tuple(x.shape) for x in xs]
+        raise ValueError(f"xs must have broadcastable leading axes, got shapes {shapes}") from None
     if manifold.is_flat:
         return torch.cat([x.expand(*shape, x.shape[-1]) for x in xs], dim=-1)
     scales = beta_concat_scales([x.shape[-1] for x in xs])
-    parts = [
-        (r * manifold.logmap0(x)).expand(*shape, x.shape[-1])
-        for r, x in zip(scales, xs, strict=True)
-    ]
-    return manifold.expmap0(torch.cat(parts, dim=-1))
+    with V.trusted():
+        parts = [
+            (r * manifold.logmap0(x)).expand(*shape, x.shape[-1])
+            for r, x in zip(scales, xs, strict=True)
+        ]
+        return manifold.expmap0(torch.cat(parts, dim=-1))

@@ -166,14 +166,14 @@ class DHGC(nn.Module):
             )
         if mask is not None and idx is None:
             raise ValueError("mask was given without idx; pass the neighbour indices too")
+        if point_mask is not None:  # the padding may hold anything: only real points checked
+            return self._masked(x, point_mask)
         check_on(self.manifold, x, "x")
         with V.trusted():
             if edge_index is not None:
                 return self._edges(x, edge_index)
             if batch is not None:
                 return self._ragged(x, batch)
-            if point_mask is not None:
-                return self._masked(x, point_mask)
             if idx is None and self.graph_idx is not None:
                 if self.graph_idx.shape[0] != x.shape[-2]:
                     raise ValueError(
@@ -265,7 +265,9 @@ class DHGC(nn.Module):
         lead = point_mask.shape[:-1]
         cloud = torch.arange(point_mask[..., 0].numel(), device=x.device).view(lead)
         cloud = cloud.unsqueeze(-1).expand(point_mask.shape)[point_mask]
-        out = self._ragged(x[point_mask], cloud)
+        real = check_on(self.manifold, x[point_mask], "x")
+        with V.trusted():
+            out = self._ragged(real, cloud)
         return out.new_zeros(*x.shape[:-1], self.out_dim).index_put((point_mask,), out)
 
     def __repr__(self) -> str:

@@ -9,7 +9,14 @@ from torch import Tensor, nn
 
 from ..graph import knn_gather, knn_indices
 from ..manifolds import Manifold, PoincareBall
-from ._checks import check_feature_map, check_features, check_manifold, check_positive_int
+from ..manifolds import validation as V
+from ._checks import (
+    check_feature_map,
+    check_features,
+    check_manifold,
+    check_on,
+    check_positive_int,
+)
 from ._fused import exp0_add_log0
 from .concat import beta_concat_scales
 from .linear import MobiusLinear
@@ -153,6 +160,17 @@ class IHGC(nn.Module):
             raise ValueError(
                 f"k must be <= the number of mesh vertices {mesh.shape[1]}, got {self.k}"
             )
+        for name, t in (("shallow", shallow), ("deep_hand", deep_hand), ("deep_obj", deep_obj)):
+            if t.shape[2] * t.shape[3] < self.k:
+                raise ValueError(
+                    f"{name} must have at least k = {self.k} pixels, got shape {tuple(t.shape)}"
+                )
+            V.check_finite(t, name, "a feature map")
+        check_on(self.manifold, mesh, "mesh")
+        with V.trusted():
+            return self._attend(mesh, shallow, deep_hand, deep_obj)
+
+    def _attend(self, mesh: Tensor, shallow: Tensor, deep_hand: Tensor, deep_obj: Tensor) -> Tensor:
         M = self.manifold
         # the image points s, q, o enter the formula as exp_0 of these tangents, and every
         # log_0 of them is the tangent itself: the round trip log_0(exp_0(v)) is skipped
@@ -182,9 +200,7 @@ class IHGC(nn.Module):
             log_v = M.logmap0(M.expmap0(u) if bias is None else M.mobius_add(M.expmap0(u), bias))
         # log_v: (B, N, k, out_dim)
 
-        scores = _attention_scores(tq, to, idx_q, idx_k) / math.sqrt(
-            self.mesh_dim
-        )  # (B, N, k, k)
+        scores = _attention_scores(tq, to, idx_q, idx_k) / math.sqrt(self.mesh_dim)  # (B, N, k, k)
         attn = torch.softmax(scores, dim=-1)
         # mean over the k attention rows of (attn @ log_v) == (column mean of attn) @ log_v
         weights = attn.mean(dim=-2, keepdim=True)  # (B, N, 1, k)

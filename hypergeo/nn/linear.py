@@ -8,8 +8,9 @@ import torch
 from torch import Tensor, nn
 
 from ..manifolds import Manifold, PoincareBall
+from ..manifolds import validation as V
 from ..optim.parameter import ManifoldParameter
-from ._checks import check_features, check_manifold, check_positive_int
+from ._checks import check_features, check_manifold, check_on, check_positive_int
 from ._fused import exp0_add
 
 __all__ = ["MobiusLinear"]
@@ -68,15 +69,17 @@ class MobiusLinear(nn.Module):
         """Apply ``W (x) x (+) b`` to points ``x: (..., in_features)``."""
         check_features(x, "x", self.in_features, min_ndim=1, what="")
         M = self.manifold
-        if isinstance(M, PoincareBall) and self.bias is not None:
-            # exp_0(W log_0 x) (+) b on per-row scalars (the same maths as mobius_matvec then
-            # mobius_add, in a few full-size passes)
-            u = torch.nn.functional.linear(M.logmap0(x), self.weight)
-            return exp0_add(u, M.project(self.bias), M._curv(u))
-        h = M.mobius_matvec(self.weight, x)
-        if self.bias is not None:
-            h = M.mobius_add(h, M.project(self.bias))
-        return h
+        check_on(M, x, "x")
+        with V.trusted():
+            if isinstance(M, PoincareBall) and self.bias is not None:
+                # exp_0(W log_0 x) (+) b on per-row scalars (the same maths as mobius_matvec
+                # then mobius_add, in a few full-size passes)
+                u = torch.nn.functional.linear(M.logmap0(x), self.weight)
+                return exp0_add(u, M.project(self.bias), M._curv(u))
+            h = M.mobius_matvec(self.weight, x)
+            if self.bias is not None:
+                h = M.mobius_add(h, M.project(self.bias))
+            return h
 
     def __repr__(self) -> str:
         return (

@@ -6,7 +6,8 @@ import torch
 from torch import Tensor, nn
 
 from ..manifolds import Manifold
-from ._checks import check_manifold
+from ..manifolds import validation as V
+from ._checks import check_manifold, check_on
 
 __all__ = ["ExpMap0", "LogMap0", "clip_features"]
 
@@ -47,8 +48,11 @@ class ExpMap0(nn.Module):
         self.clip_r = _check_clip(clip_r)
 
     def forward(self, v: Tensor) -> Tensor:
-        """Map tangent vectors at the origin to points."""
-        return self.manifold.expmap0(clip_features(v, self.clip_r))
+        """Map tangent vectors at the origin ``v: (..., D)`` to points."""
+        if V.active():
+            self.manifold.check_vector(v, "v")
+        with V.trusted():
+            return self.manifold.expmap0(clip_features(v, self.clip_r))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(manifold={self.manifold!r}, clip_r={self.clip_r})"
@@ -69,8 +73,10 @@ class LogMap0(nn.Module):
         self.manifold = check_manifold(manifold)
 
     def forward(self, x: Tensor) -> Tensor:
-        """Map points to tangent vectors at the origin."""
-        return self.manifold.logmap0(x)
+        """Map points ``x: (..., D)`` to tangent vectors at the origin."""
+        check_on(self.manifold, x, "x")
+        with V.trusted():
+            return self.manifold.logmap0(x)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(manifold={self.manifold!r})"

@@ -134,7 +134,7 @@ def test_bad_inputs() -> None:
         layer(mesh[..., :4], s, h, o)
     with pytest.raises(ValueError, match="batch size"):
         layer(mesh, s[:1], h, o)
-    with pytest.raises(ValueError, match="k must be <= the number of deep_hand points \\(6\\)"):
+    with pytest.raises(ValueError, match=r"deep_hand must have at least k = 7.*\(2, 5, 3, 2\)"):
         IHGC(D, 4, 5, 3, 7, k=7, manifold=ball)(mesh, s, h, o)
     with pytest.raises(ValueError, match="mesh_dim"):
         IHGC(0, 4, 5, 3, 7, k=2, manifold=ball)
