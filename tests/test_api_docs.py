@@ -1,4 +1,4 @@
-"""Every ```python block of docs/api.md runs as written (examples a user will copy)."""
+"""Every ```python block of docs/api.md and docs/pyg.md runs as written (what users copy)."""
 
 from __future__ import annotations
 
@@ -8,12 +8,18 @@ from pathlib import Path
 import pytest
 import torch
 
-API = Path(__file__).resolve().parents[1] / "docs" / "api.md"
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+API = DOCS / "api.md"
+PAGES = (API, DOCS / "pyg.md")
 
 
 def examples() -> list[str]:
-    """The ```python blocks of api.md, in order."""
-    return re.findall(r"```python\n(.*?)```", API.read_text(encoding="utf-8"), flags=re.S)
+    """The ```python blocks of the pages, in order."""
+    return [
+        code
+        for page in PAGES
+        for code in re.findall(r"```python\n(.*?)```", page.read_text(encoding="utf-8"), re.S)
+    ]
 
 
 def test_api_md_has_examples_for_every_module() -> None:
