@@ -205,16 +205,58 @@ class EdgeList:
 
     def __init__(self, src: Tensor, dst: Tensor, num_targets: int, weights: Tensor | None) -> None:
         self.src, self.dst, self.n, self.w = src, dst, num_targets, weights
+        self._csr: tuple[Tensor, Tensor, Tensor] | None = None
+
+    def csr(self) -> tuple[Tensor, Tensor, Tensor]:
+        """``(order, counts, crow)``: the edges sorted by target (stable), the in-degrees and
+        the CSR row pointers; computed once per edge list."""
+        if self._csr is None:
+            d = self.dst
+            if d.numel() < 2 or bool((d[1:] >= d[:-1]).all()):  # grouped already (knn_graph)
+                order = torch.arange(d.numel(), device=d.device)
+            else:
+                order = torch.argsort(d, stable=True)
+            counts = torch.bincount(self.dst, minlength=self.n)
+            crow = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
+            self._csr = (order, counts, crow)
+        return self._csr
 
     def _scatter(self, per_edge: Tensor) -> Tensor:
         out = per_edge.new_zeros(*per_edge.shape[:-2], self.n, per_edge.shape[-1])
         return out.index_add_(-2, self.dst, per_edge)
 
     def sum(self, values: Tensor, w: Tensor | None) -> Tensor:
+        """``out_i = sum_{(j -> i)} w_e values_j``: one CSR product on the CPU (rows = targets,
+        so the ``(E, F)`` per-edge tensor is never built, forward or backward), else gather +
+        ``index_add``."""
+        if (
+            values.device.type == "cpu"
+            and values.dtype in (torch.float32, torch.float64)
+            and not (w is not None and w.requires_grad)
+        ):
+            return self._csr_sum(values, w)
         per_edge = values.index_select(-2, self.src)
         if w is not None:
             per_edge = per_edge * w.unsqueeze(-1)
         return self._scatter(per_edge)
+
+    def _csr_sum(self, values: Tensor, w: Tensor | None) -> Tensor:
+        M, F = values.shape[-2:]
+        lead = values.shape[:-2]
+        order, _, crow = self.csr()
+        if w is None:
+            vals = torch.ones(order.numel(), dtype=values.dtype, device=values.device)
+        else:
+            vals = w.to(values.dtype)[order]
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=".*[Ss]parse CSR.*", category=UserWarning)
+            A = torch.sparse_csr_tensor(
+                crow, self.src[order], vals, (self.n, M), check_invariants=False
+            )
+            # leading axes share the graph: one product on (M, lead * F) columns
+            cols = values.movedim(-2, 0).reshape(M, -1)
+            out = A @ cols
+        return out.view(self.n, *lead, F).movedim(0, -2)
 
     def gather(self, values: Tensor) -> Tensor:
         return values.index_select(-2, self.src)
@@ -229,8 +271,9 @@ class EdgeList:
         return w.unsqueeze(-1)
 
     def total_weight(self, w: Tensor | None, like: Tensor) -> Tensor:
-        ones = torch.ones(self.src.numel(), 1, dtype=like.dtype, device=like.device)
-        return self._scatter(ones if w is None else w.unsqueeze(-1).to(like.dtype))
+        if w is None:  # the in-degrees
+            return self.csr()[1].to(like.dtype).unsqueeze(-1)
+        return self._scatter(w.unsqueeze(-1).to(like.dtype))
 
 
 def neighbour_midpoint_ball(x: Tensor, idx: Tensor, weights: Tensor | None, c: Tensor) -> Tensor:
