@@ -22,6 +22,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from ..manifolds import validation as V
+
 __all__ = [
     "add_remaining_self_loops",
     "check_edge_index",
@@ -58,7 +60,7 @@ def check_batch(
         )
     if b.device != device:
         raise ValueError(f"{name} must be on the points' device {device}, got {b.device}")
-    if num_points and int(b.min()) < 0:
+    if V.eager() and num_points and int(b.min()) < 0:
         raise ValueError(f"{name} must hold graph ids >= 0, got minimum {int(b.min())}")
     return b
 
@@ -184,7 +186,7 @@ def check_edge_index(
             f"{name} must have shape (2, E) (PyG: sources in row 0, targets in row 1), got "
             f"shape {tuple(e.shape)}{hint}"
         )
-    if num_nodes is not None and e.numel():
+    if num_nodes is not None and e.numel() and V.eager():
         lo, hi = int(e.min()), int(e.max())
         if lo < 0 or hi >= num_nodes:
             raise ValueError(

@@ -6,14 +6,18 @@ import torch
 from torch import Tensor
 
 from ..manifolds import poincare as P
+from ..manifolds import validation as V
 from ..manifolds.ball import PoincareBall
 from ..manifolds.euclidean import Euclidean
+from ..manifolds.precision import float32_math
 from .batch import check_batch
 from .knn import _check_k, _curvature, _prepare_flat, _search
 
 FLOWS = ("source_to_target", "target_to_source")
 
 
+@V.eager_only
+@float32_math
 def knn_graph(
     x: Tensor,
     k: int,

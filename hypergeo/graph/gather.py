@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..manifolds import validation as V
+
 
 def _gather_flat(x: Tensor, idx: Tensor) -> Tensor:
     """``out[b, n, j] = x[b, idx[b, n, j]]`` for ``x: (B, M, F)``, ``idx: (B, N, k)``.
@@ -57,7 +59,7 @@ def knn_gather(x: Tensor, idx: Tensor) -> Tensor:
         ) from None
     M, D = x.shape[-2:]
     N, k = idx.shape[-2:]
-    if idx.numel() and (bool((idx < 0).any()) or bool((idx >= M).any())):
+    if V.eager() and idx.numel() and (bool((idx < 0).any()) or bool((idx >= M).any())):
         raise ValueError(
             f"idx must lie in [0, M) = [0, {M}) for x of shape {tuple(x.shape)}, got values in "
             f"[{int(idx.min())}, {int(idx.max())}]"

@@ -15,8 +15,10 @@ import torch
 from torch import Tensor
 
 from ..manifolds import poincare as P
+from ..manifolds import validation as V
 from ..manifolds.ball import PoincareBall
 from ..manifolds.euclidean import Euclidean
+from ..manifolds.precision import float32_math
 from .batch import Layout, check_batch, layout
 from .gather import _gather_flat
 from .search import conformal, search
@@ -288,6 +290,8 @@ def _search(q: _Query) -> tuple[Tensor, Tensor, Tensor]:
     return idx, dn, t
 
 
+@V.eager_only
+@float32_math
 def knn(
     x: Tensor,
     k: int,
@@ -361,6 +365,8 @@ def knn(
     return KNN(idx.view(*q.batch, q.n, q.k), dist.to(x.dtype).view(*q.batch, q.n, q.k))
 
 
+@V.eager_only
+@float32_math
 def knn_indices(
     x: Tensor,
     k: int,

@@ -11,6 +11,7 @@ from torch import Tensor, nn
 from . import poincare as P
 from . import validation as V
 from .base import Manifold
+from .precision import float32_math
 
 
 def inverse_softplus(c: float) -> float:
@@ -83,24 +84,28 @@ class PoincareBall(Manifold):
 
     # ---------------------------------------------------------------------------------------
 
+    @float32_math
     def mobius_add(self, x: Tensor, y: Tensor) -> Tensor:
         """``x (+) y``; see :func:`hypergeo.poincare.mobius_add`."""
         P._check_pair(x, y, "x", "y")
         self._points((x, "x"), (y, "y"))
         return P._mobius_add(x, y, self._curv(x))
 
+    @float32_math
     def mobius_scalar_mul(self, r: Tensor | float, x: Tensor) -> Tensor:
         """``r (x) x``; see :func:`hypergeo.poincare.mobius_scalar_mul`."""
         P._check_point(x, "x")
         self._points((x, "x"))
         return P._mobius_scalar_mul(r, x, self._curv(x))
 
+    @float32_math
     def mobius_matvec(self, M: Tensor, x: Tensor) -> Tensor:
         """``M (x) x``; ``M: (out, in)``; see :func:`hypergeo.poincare.mobius_matvec`."""
         P._check_point(x, "x")
         self._points((x, "x"))
         return P._mobius_matvec(M, x, self._curv(x))
 
+    @float32_math
     def expmap(self, x: Tensor, u: Tensor) -> Tensor:
         """``exp_x(u)``; see :func:`hypergeo.poincare.expmap`."""
         P._check_pair(x, u, "x", "u")
@@ -108,42 +113,49 @@ class PoincareBall(Manifold):
         self._vectors((u, "u"))
         return P._expmap(x, u, self._curv(x))
 
+    @float32_math
     def logmap(self, x: Tensor, y: Tensor) -> Tensor:
         """``log_x(y)``; see :func:`hypergeo.poincare.logmap`."""
         P._check_pair(x, y, "x", "y")
         self._points((x, "x"), (y, "y"))
         return P._logmap(x, y, self._curv(x))
 
+    @float32_math
     def expmap0(self, u: Tensor) -> Tensor:
         """``exp_0(u)``; see :func:`hypergeo.poincare.expmap0`."""
         P._check_point(u, "u")
         self._vectors((u, "u"))
         return P._expmap0(u, self._curv(u))
 
+    @float32_math
     def logmap0(self, y: Tensor) -> Tensor:
         """``log_0(y)``; see :func:`hypergeo.poincare.logmap0`."""
         P._check_point(y, "y")
         self._points((y, "y"))
         return P._logmap0(y, self._curv(y))
 
+    @float32_math
     def dist(self, x: Tensor, y: Tensor, keepdim: bool = False) -> Tensor:
         """Geodesic distance; see :func:`hypergeo.poincare.dist`."""
         P._check_pair(x, y, "x", "y")
         self._points((x, "x"), (y, "y"))
         return P._dist(x, y, self._curv(x), keepdim)
 
+    @float32_math
     def project(self, x: Tensor) -> Tensor:
         """Clamp onto the open ball; see :func:`hypergeo.poincare.project`."""
         P._check_point(x, "x")
         self._vectors((x, "x"))  # any finite vector: pulling it onto the ball is the job
         return P._project(x, self._curv(x))
 
+    @float32_math
     def lambda_x(self, x: Tensor, keepdim: bool = False) -> Tensor:
         """``2 / (1 - c|x|^2)``; see :func:`hypergeo.poincare.lambda_x`."""
         P._check_point(x, "x")
         self._points((x, "x"))
         return P._lambda_x(x, self._curv(x), keepdim)
 
+    @float32_math
     def inner(self, x: Tensor, u: Tensor, v: Tensor, keepdim: bool = False) -> Tensor:
         """``lambda_x^2 <u, v>``; see :func:`hypergeo.poincare.inner`."""
         P._check_pair(x, u, "x", "u")
@@ -152,6 +164,7 @@ class PoincareBall(Manifold):
         self._vectors((u, "u"), (v, "v"))
         return P._inner(x, u, v, self._curv(x), keepdim)
 
+    @float32_math
     def norm(self, x: Tensor, u: Tensor, keepdim: bool = False) -> Tensor:
         """``lambda_x |u|``; see :func:`hypergeo.poincare.norm`."""
         P._check_pair(x, u, "x", "u")
@@ -159,6 +172,7 @@ class PoincareBall(Manifold):
         self._vectors((u, "u"))
         return P._tangent_norm(x, u, self._curv(x), keepdim)
 
+    @float32_math
     def gyration(self, u: Tensor, v: Tensor, w: Tensor) -> Tensor:
         """``gyr[u, v] w``; see :func:`hypergeo.poincare.gyration`."""
         P._check_pair(u, v, "u", "v")
@@ -167,6 +181,7 @@ class PoincareBall(Manifold):
         self._vectors((w, "w"))
         return P._gyration(u, v, w, self._curv(u))
 
+    @float32_math
     def transp(self, x: Tensor, y: Tensor, v: Tensor) -> Tensor:
         """Parallel transport ``x -> y``; see :func:`hypergeo.poincare.transp`."""
         P._check_pair(x, y, "x", "y")
@@ -175,6 +190,7 @@ class PoincareBall(Manifold):
         self._vectors((v, "v"))
         return P._transp(x, y, v, self._curv(x))
 
+    @float32_math
     def transp0(self, y: Tensor, u: Tensor) -> Tensor:
         """Parallel transport ``0 -> y``; see :func:`hypergeo.poincare.transp0`."""
         P._check_pair(y, u, "y", "u")
@@ -182,6 +198,7 @@ class PoincareBall(Manifold):
         self._vectors((u, "u"))
         return P._transp0(y, u, self._curv(y))
 
+    @float32_math
     def egrad2rgrad(self, x: Tensor, g: Tensor) -> Tensor:
         """``g / lambda_x^2``; see :func:`hypergeo.poincare.egrad2rgrad`."""
         P._check_pair(x, g, "x", "g")
@@ -189,6 +206,7 @@ class PoincareBall(Manifold):
         self._vectors((g, "g"))
         return P._egrad2rgrad(x, g, self._curv(x))
 
+    @float32_math
     def einstein_midpoint(
         self, x: Tensor, weights: Tensor | None = None, *, dim: int = -2, keepdim: bool = False
     ) -> Tensor:
@@ -199,18 +217,21 @@ class PoincareBall(Manifold):
             V.check_weights(weights)
         return P._einstein_midpoint(x, weights, self._curv(x), dim, keepdim)
 
+    @float32_math
     def poincare_to_klein(self, x: Tensor) -> Tensor:
         """``2x / (1 + c|x|^2)``; see :func:`hypergeo.poincare.poincare_to_klein`."""
         P._check_point(x, "x")
         self._points((x, "x"))
         return P._poincare_to_klein(x, self._curv(x))
 
+    @float32_math
     def klein_to_poincare(self, k: Tensor) -> Tensor:
         """``k / (1 + sqrt(1 - c|k|^2))``; see :func:`hypergeo.poincare.klein_to_poincare`."""
         P._check_point(k, "k")
         self._points((k, "k"))
         return P._klein_to_poincare(k, self._curv(k))
 
+    @float32_math
     def cdist(self, x: Tensor, y: Tensor) -> Tensor:
         """Pairwise geodesic distances ``(..., N, M)``; see :func:`hypergeo.poincare.cdist`."""
         P._check_point_sets(x, y, "x", "y")

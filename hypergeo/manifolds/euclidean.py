@@ -8,6 +8,7 @@ from torch import Tensor
 from . import poincare as P
 from . import validation as V
 from .base import Manifold
+from .precision import float32_math
 
 
 class Euclidean(Manifold):
@@ -30,66 +31,77 @@ class Euclidean(Manifold):
         V.check_finite(x, name, "points", force=True)
         return x
 
+    @float32_math
     def mobius_add(self, x: Tensor, y: Tensor) -> Tensor:
         """``x + y``; ``(..., D) -> (..., D)``."""
         P._check_pair(x, y, "x", "y")
         self._points((x, "x"), (y, "y"))
         return x + y
 
+    @float32_math
     def mobius_scalar_mul(self, r: Tensor | float, x: Tensor) -> Tensor:
         """``r x``; ``r`` broadcastable to ``(..., 1)``."""
         P._check_point(x, "x")
         self._points((x, "x"))
         return r * x
 
+    @float32_math
     def mobius_matvec(self, M: Tensor, x: Tensor) -> Tensor:
         """``M x``; ``M: (out, in)``, ``x: (..., in) -> (..., out)``."""
         P._check_point(x, "x")
         self._points((x, "x"))
         return P._linear(M, x)
 
+    @float32_math
     def expmap(self, x: Tensor, u: Tensor) -> Tensor:
         """``x + u``."""
         P._check_pair(x, u, "x", "u")
         self._points((x, "x"), (u, "u"))
         return x + u
 
+    @float32_math
     def logmap(self, x: Tensor, y: Tensor) -> Tensor:
         """``y - x``."""
         P._check_pair(x, y, "x", "y")
         self._points((x, "x"), (y, "y"))
         return y - x
 
+    @float32_math
     def expmap0(self, u: Tensor) -> Tensor:
         """The identity."""
         P._check_point(u, "u")
         self._points((u, "u"))
         return u
 
+    @float32_math
     def logmap0(self, y: Tensor) -> Tensor:
         """The identity."""
         P._check_point(y, "y")
         self._points((y, "y"))
         return y
 
+    @float32_math
     def dist(self, x: Tensor, y: Tensor, keepdim: bool = False) -> Tensor:
         """``|x - y|``; ``(..., D) -> (...)``."""
         P._check_pair(x, y, "x", "y")
         self._points((x, "x"), (y, "y"))
         return torch.linalg.vector_norm(x - y, dim=-1, keepdim=keepdim)
 
+    @float32_math
     def project(self, x: Tensor) -> Tensor:
         """The identity."""
         P._check_point(x, "x")
         self._points((x, "x"))
         return x
 
+    @float32_math
     def lambda_x(self, x: Tensor, keepdim: bool = False) -> Tensor:
         """``1`` everywhere; ``(..., D) -> (...)``."""
         P._check_point(x, "x")
         self._points((x, "x"))
         return torch.ones_like(x[..., :1] if keepdim else x[..., 0])
 
+    @float32_math
     def inner(self, x: Tensor, u: Tensor, v: Tensor, keepdim: bool = False) -> Tensor:
         """``<u, v>``."""
         P._check_pair(x, u, "x", "u")
@@ -97,12 +109,14 @@ class Euclidean(Manifold):
         self._points((x, "x"), (u, "u"), (v, "v"))
         return (u * v).sum(dim=-1, keepdim=keepdim)
 
+    @float32_math
     def norm(self, x: Tensor, u: Tensor, keepdim: bool = False) -> Tensor:
         """``|u|``."""
         P._check_pair(x, u, "x", "u")
         self._points((x, "x"), (u, "u"))
         return torch.linalg.vector_norm(u, dim=-1, keepdim=keepdim)
 
+    @float32_math
     def gyration(self, u: Tensor, v: Tensor, w: Tensor) -> Tensor:
         """``w`` (flat space has trivial gyrations)."""
         P._check_pair(u, v, "u", "v")
@@ -110,6 +124,7 @@ class Euclidean(Manifold):
         self._points((u, "u"), (v, "v"), (w, "w"))
         return w.expand(torch.broadcast_shapes(u.shape, v.shape, w.shape))
 
+    @float32_math
     def transp(self, x: Tensor, y: Tensor, v: Tensor) -> Tensor:
         """``v`` (the identity)."""
         P._check_pair(x, y, "x", "y")
@@ -117,18 +132,21 @@ class Euclidean(Manifold):
         self._points((x, "x"), (y, "y"), (v, "v"))
         return v.expand(torch.broadcast_shapes(x.shape, y.shape, v.shape))
 
+    @float32_math
     def transp0(self, y: Tensor, u: Tensor) -> Tensor:
         """``u`` (the identity)."""
         P._check_pair(y, u, "y", "u")
         self._points((y, "y"), (u, "u"))
         return u.expand(torch.broadcast_shapes(y.shape, u.shape))
 
+    @float32_math
     def egrad2rgrad(self, x: Tensor, g: Tensor) -> Tensor:
         """``g`` (the identity)."""
         P._check_pair(x, g, "x", "g")
         self._points((x, "x"), (g, "g"))
         return g
 
+    @float32_math
     def einstein_midpoint(
         self, x: Tensor, weights: Tensor | None = None, *, dim: int = -2, keepdim: bool = False
     ) -> Tensor:
@@ -146,12 +164,14 @@ class Euclidean(Manifold):
         den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
         return num / den
 
+    @float32_math
     def poincare_to_klein(self, x: Tensor) -> Tensor:
         """The identity."""
         P._check_point(x, "x")
         self._points((x, "x"))
         return x
 
+    @float32_math
     def klein_to_poincare(self, k: Tensor) -> Tensor:
         """The identity."""
         P._check_point(k, "k")
@@ -161,6 +181,7 @@ class Euclidean(Manifold):
     def extra_repr(self) -> str:
         return ""
 
+    @float32_math
     def cdist(self, x: Tensor, y: Tensor) -> Tensor:
         """``D_ij = |x_i - y_j|``; ``(..., N, D), (..., M, D) -> (..., N, M)``.
 

@@ -33,6 +33,7 @@ import torch
 from torch import Tensor
 
 from . import validation as V
+from .precision import float32_math
 
 __all__ = [
     "cdist",
@@ -393,6 +394,7 @@ def _einstein_midpoint(
 # --------------------------------------------------------------------------------------------
 
 
+@float32_math
 def project(x: Tensor, *, c: Curvature) -> Tensor:
     r"""Pull points onto the open ball: ``x -> x * min(1, (1 - eps) / (s|x|))``.
 
@@ -404,6 +406,7 @@ def project(x: Tensor, *, c: Curvature) -> Tensor:
     return _project(x, _c(c, x))
 
 
+@float32_math
 def lambda_x(x: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
     r"""Conformal factor ``lambda_x = 2 / (1 - c|x|^2)``.
 
@@ -415,6 +418,7 @@ def lambda_x(x: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
     return _lambda_x(x, cc, keepdim)
 
 
+@float32_math
 def inner(x: Tensor, u: Tensor, v: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
     r"""Riemannian inner product at ``x``: ``<u, v>_x = lambda_x^2 <u, v>``.
 
@@ -428,6 +432,7 @@ def inner(x: Tensor, u: Tensor, v: Tensor, *, c: Curvature, keepdim: bool = Fals
     return _inner(x, u, v, cc, keepdim)
 
 
+@float32_math
 def norm(x: Tensor, u: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
     r"""Riemannian norm of a tangent vector: ``|u|_x = lambda_x |u|``.
 
@@ -440,6 +445,7 @@ def norm(x: Tensor, u: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor
     return _tangent_norm(x, u, cc, keepdim)
 
 
+@float32_math
 def mobius_add(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
     r"""Möbius addition ``x (+) y = ((1 + 2c<x,y> + c|y|^2) x + (1 - c|x|^2) y) / (1 + 2c<x,y> + c^2|x|^2|y|^2)``.
 
@@ -454,6 +460,7 @@ def mobius_add(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
     return _mobius_add(x, y, cc)
 
 
+@float32_math
 def mobius_scalar_mul(r: Tensor | float, x: Tensor, *, c: Curvature) -> Tensor:
     r"""Möbius scalar multiplication ``r (x) x = tanh(r artanh(s|x|)) x / (s|x|)``.
 
@@ -471,6 +478,7 @@ def mobius_scalar_mul(r: Tensor | float, x: Tensor, *, c: Curvature) -> Tensor:
     return _mobius_scalar_mul(r, x, cc)
 
 
+@float32_math
 def mobius_matvec(M: Tensor, x: Tensor, *, c: Curvature) -> Tensor:
     r"""Möbius matrix-vector product ``M (x) x = tanh(|Mx|/|x| artanh(s|x|)) Mx / (s|Mx|)``.
 
@@ -491,6 +499,7 @@ def mobius_matvec(M: Tensor, x: Tensor, *, c: Curvature) -> Tensor:
     return _mobius_matvec(M, x, cc)
 
 
+@float32_math
 def expmap0(u: Tensor, *, c: Curvature) -> Tensor:
     r"""Exponential map at the origin ``exp_0(u) = tanh(s|u|) u / (s|u|)``.
 
@@ -503,6 +512,7 @@ def expmap0(u: Tensor, *, c: Curvature) -> Tensor:
     return _expmap0(u, cc)
 
 
+@float32_math
 def logmap0(y: Tensor, *, c: Curvature) -> Tensor:
     r"""Logarithmic map at the origin ``log_0(y) = artanh(s|y|) y / (s|y|)``.
 
@@ -515,6 +525,7 @@ def logmap0(y: Tensor, *, c: Curvature) -> Tensor:
     return _logmap0(y, cc)
 
 
+@float32_math
 def expmap(x: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
     r"""Exponential map ``exp_x(u) = x (+) (tanh(s lambda_x |u| / 2) u / (s|u|))``.
 
@@ -527,6 +538,7 @@ def expmap(x: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
     return _expmap(x, u, cc)
 
 
+@float32_math
 def logmap(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
     r"""Logarithmic map ``log_x(y) = (2 / (s lambda_x)) artanh(s|-x (+) y|) (-x (+) y) / |-x (+) y|``.
 
@@ -540,6 +552,7 @@ def logmap(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
     return _logmap(x, y, cc)
 
 
+@float32_math
 def dist(x: Tensor, y: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
     r"""Geodesic distance ``d(x, y) = 2/s asinh(s|x - y| / sqrt(L_x L_y))``.
 
@@ -553,6 +566,7 @@ def dist(x: Tensor, y: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor
     return _dist(x, y, cc, keepdim)
 
 
+@float32_math
 def gyration(u: Tensor, v: Tensor, w: Tensor, *, c: Curvature) -> Tensor:
     r"""Gyration ``gyr[u, v] w = -(u (+) v) (+) (u (+) (v (+) w))`` in closed form.
 
@@ -567,6 +581,7 @@ def gyration(u: Tensor, v: Tensor, w: Tensor, *, c: Curvature) -> Tensor:
     return _gyration(u, v, w, cc)
 
 
+@float32_math
 def transp(x: Tensor, y: Tensor, v: Tensor, *, c: Curvature) -> Tensor:
     r"""Parallel transport along the geodesic ``x -> y``: ``P(v) = gyr[y, -x] v lambda_x / lambda_y``.
 
@@ -580,6 +595,7 @@ def transp(x: Tensor, y: Tensor, v: Tensor, *, c: Curvature) -> Tensor:
     return _transp(x, y, v, cc)
 
 
+@float32_math
 def transp0(y: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
     r"""Parallel transport from the origin to ``y``: ``P(u) = u lambda_0 / lambda_y = u L_y``.
 
@@ -592,6 +608,7 @@ def transp0(y: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
     return _transp0(y, u, cc)
 
 
+@float32_math
 def egrad2rgrad(x: Tensor, g: Tensor, *, c: Curvature) -> Tensor:
     r"""Riemannian gradient from the Euclidean one: ``grad_R = g / lambda_x^2``.
 
@@ -604,6 +621,7 @@ def egrad2rgrad(x: Tensor, g: Tensor, *, c: Curvature) -> Tensor:
     return _egrad2rgrad(x, g, cc)
 
 
+@float32_math
 def poincare_to_klein(x: Tensor, *, c: Curvature) -> Tensor:
     r"""Poincaré ball to Beltrami-Klein model: ``k = 2x / (1 + c|x|^2)``.
 
@@ -615,6 +633,7 @@ def poincare_to_klein(x: Tensor, *, c: Curvature) -> Tensor:
     return _poincare_to_klein(x, cc)
 
 
+@float32_math
 def klein_to_poincare(k: Tensor, *, c: Curvature) -> Tensor:
     r"""Beltrami-Klein model to Poincaré ball: ``x = k / (1 + sqrt(1 - c|k|^2))``.
 
@@ -649,6 +668,7 @@ def _check_midpoint(x: Tensor, weights: Tensor | None, dim: int) -> int:
     return pos - ndim  # negative index, also valid for the keepdim'ed statistics
 
 
+@float32_math
 def einstein_midpoint(
     x: Tensor,
     weights: Tensor | None = None,
@@ -684,7 +704,13 @@ _BLOCK_ELEMS = 2**23
 
 @contextmanager
 def _full_precision_matmul() -> Iterator[None]:
-    """Run float32 matrix products in full float32 (no TF32 / bfloat16), then restore."""
+    """Run float32 matrix products in full float32 (no TF32 / bfloat16), then restore.
+
+    Inside ``torch.compile`` the global precision setting cannot change: the user's applies.
+    """
+    if not V.eager():
+        yield
+        return
     previous = torch.get_float32_matmul_precision()
     if previous == "highest":
         yield
@@ -772,6 +798,7 @@ def _check_point_sets(x: Tensor, y: Tensor, xn: str, yn: str) -> None:
         ) from None
 
 
+@float32_math
 def cdist(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
     r"""Pairwise geodesic distances ``D_ij = 2/s asinh(s|x_i - y_j| / sqrt(L_{x_i} L_{y_j}))``.
 

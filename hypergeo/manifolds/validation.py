@@ -16,15 +16,20 @@ layer checks its inputs once and runs its inner steps under :func:`trusted`.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import Any, TypeVar
 
 import torch
 from torch import Tensor
 
 __all__ = ["get_default_validate_args", "set_default_validate_args", "trusted"]
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 _enabled = True
 _local = threading.local()
@@ -53,22 +58,55 @@ def _compiling() -> bool:
     return compiler is not None and compiler.is_compiling()
 
 
+def eager() -> bool:
+    """``False`` while ``torch.compile`` / ``torch.export`` trace: checks and choices that
+    read tensor values on the host (index ranges, a kernel's fast-path test) are skipped
+    there, so compiled graphs have no data-dependent branch and no host synchronisation."""
+    return not _compiling()
+
+
+_DISABLED: dict[Callable[..., Any], Callable[..., Any]] = {}
+
+
+def eager_only(fn: F) -> F:
+    """Run ``fn`` outside any ``torch.compile`` trace: called from compiled code it costs one
+    graph break and runs eagerly (``torch.compiler.disable``, applied on first use so that
+    importing hypergeo does not import dynamo). For the kNN searches, whose certified
+    search branches on values."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        if _compiling():
+            disabled = _DISABLED.get(fn)
+            if disabled is None:
+                disabled = _DISABLED[fn] = torch.compiler.disable(fn)
+            return disabled(*args, **kwargs)
+        return fn(*args, **kwargs)
+
+    return wrapper  # type: ignore[return-value]
+
+
 def active() -> bool:
     """Whether value checks run here: switched on, not inside :func:`trusted`, not compiling."""
     return _enabled and not getattr(_local, "depth", 0) and not _compiling()
 
 
 @contextmanager
-def trusted() -> Iterator[None]:
-    """Skip value checks of nested hypergeo calls (their inputs were checked by the caller)."""
-    if _compiling():
-        yield
-        return
+def _trusted() -> Iterator[None]:
     _local.depth = getattr(_local, "depth", 0) + 1
     try:
         yield
     finally:
         _local.depth -= 1
+
+
+def trusted() -> contextlib.AbstractContextManager[None]:
+    """Skip value checks of nested hypergeo calls (their inputs were checked by the caller).
+
+    While compiling (no value checks run) it is ``contextlib.nullcontext()``, which dynamo
+    traces through, so a graph break inside it does not split the layers around it.
+    """
+    return contextlib.nullcontext() if _compiling() else _trusted()
 
 
 def _shape(t: Tensor) -> tuple[int, ...]:
@@ -116,10 +154,25 @@ def radius_tolerance(dtype: torch.dtype, dim: int) -> float:
 
     ``(D + 8) eps`` of the dtype the norm is computed in (float32 for half precision) plus
     ``4 eps`` of the input dtype: the rounding of a point put on the boundary by a
-    normalisation in that dtype and of its norm (Higham's bound for a ``D``-term sum).
+    normalisation in that dtype and of its norm (Higham's bound for a ``D``-term sum). Inside
+    a float32 island of autocast (:mod:`hypergeo.manifolds.precision`) the input dtype is
+    the half-precision dtype the points were upcast from.
     """
     work = torch.float32 if torch.finfo(dtype).bits < 32 else dtype
-    return (dim + 8) * torch.finfo(work).eps + 4 * torch.finfo(dtype).eps
+    rounded = getattr(_local, "upcast_from", None)
+    eps_in = max(torch.finfo(dtype).eps, torch.finfo(rounded).eps if rounded else 0.0)
+    return (dim + 8) * torch.finfo(work).eps + 4 * eps_in
+
+
+@contextmanager
+def upcast_from(dtype: torch.dtype | None) -> Iterator[None]:
+    """Within: points were upcast from ``dtype`` (their rounding sets the tolerance)."""
+    previous = getattr(_local, "upcast_from", None)
+    _local.upcast_from = dtype if previous is None else previous
+    try:
+        yield
+    finally:
+        _local.upcast_from = previous
 
 
 def check_ball(

@@ -16,6 +16,8 @@ from torch import Tensor
 
 from ..graph import knn_gather
 from ..manifolds import poincare as P
+from ..manifolds import validation as V
+from ..manifolds.precision import float32_math
 
 
 def _tiny(dtype: torch.dtype) -> float:
@@ -43,6 +45,7 @@ def _log0_factor(z2: Tensor, LyLb: Tensor, den: Tensor, s: Tensor) -> Tensor:
     return (torch.log1p(r) - 0.5 * torch.log(Lz)) / sz
 
 
+@float32_math
 def exp0_add_log0(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     r"""``log_0(exp_0(u) (+) b)`` as ``A u + C b`` with per-row scalars ``A``, ``C``.
 
@@ -62,6 +65,7 @@ def exp0_add_log0(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     return _exp0_add(u, b, c, log=True)
 
 
+@float32_math
 def exp0_add(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     r"""``exp_0(u) (+) b``, projected, by the per-row scalars of :func:`exp0_add_log0`.
 
@@ -85,6 +89,8 @@ def _exp0_add(u: Tensor, b: Tensor, c: Tensor, log: bool, explicit: bool | None 
     yy, yb = alpha * alpha * u2, alpha * ub
     w2 = (yy + 2 * yb + b2).clamp_min(0.0)
     S = yy + 2 * yb.abs() + b2
+    if explicit is None and not V.eager():
+        explicit = True  # compiled: no host-side test, always the (correct) explicit w
     if explicit is None:  # y nearly cancels b: |w|^2 from the explicit w (one more pass)
         explicit = not bool(((c * S <= 8 * (Ly * Lb + c * w2)) & (64 * w2 >= S)).all())
     w = torch.addcmul(b, alpha, u) if explicit else None  # y + b
@@ -105,6 +111,7 @@ def _exp0_add(u: Tensor, b: Tensor, c: Tensor, log: bool, explicit: bool | None 
     return P._project(z, c)  # from the computed norm, so rounding cannot leave the ball
 
 
+@float32_math
 def neighbour_sum(values: Tensor, idx: Tensor, weights: Tensor | None) -> Tensor:
     r"""``out[..., i, :] = sum_j w_ij values[..., idx[..., i, j], :]`` as one sparse product.
 
@@ -117,13 +124,14 @@ def neighbour_sum(values: Tensor, idx: Tensor, weights: Tensor | None) -> Tensor
     """
     M, F = values.shape[-2:]
     N, k = idx.shape[-2:]
-    if idx.numel() and (bool((idx < 0).any()) or bool((idx >= M).any())):
+    if V.eager() and idx.numel() and (bool((idx < 0).any()) or bool((idx >= M).any())):
         raise ValueError(
             f"idx must lie in [0, M) = [0, {M}) for points of shape {tuple(values.shape)}, got "
             f"values in [{int(idx.min())}, {int(idx.max())}]"
         )
     sparse_ok = (
-        values.device.type == "cpu"
+        V.eager()  # compiled graphs take gather + sum: no sparse tensors in them
+        and values.device.type == "cpu"
         and values.dtype in (torch.float32, torch.float64)
         and not (weights is not None and weights.requires_grad)
     )
@@ -230,7 +238,8 @@ class EdgeList:
         so the ``(E, F)`` per-edge tensor is never built, forward or backward), else gather +
         ``index_add``."""
         if (
-            values.device.type == "cpu"
+            V.eager()
+            and values.device.type == "cpu"
             and values.dtype in (torch.float32, torch.float64)
             and not (w is not None and w.requires_grad)
         ):
@@ -271,8 +280,12 @@ class EdgeList:
         return w.unsqueeze(-1)
 
     def total_weight(self, w: Tensor | None, like: Tensor) -> Tensor:
-        if w is None:  # the in-degrees
+        if w is None and V.eager():  # the in-degrees
             return self.csr()[1].to(like.dtype).unsqueeze(-1)
+        if w is None:
+            return self._scatter(
+                torch.ones(self.src.numel(), 1, dtype=like.dtype, device=like.device)
+            )
         return self._scatter(w.unsqueeze(-1).to(like.dtype))
 
 
@@ -291,6 +304,7 @@ def edge_midpoint_ball(
     return midpoint_ball(x, EdgeList(src, dst, num_targets, weights), c)
 
 
+@float32_math
 def midpoint_ball(x: Tensor, nb: Neighbourhoods | EdgeList, c: Tensor) -> Tensor:
     r"""Einstein midpoint of every neighbourhood of ``nb`` over the points ``x: (..., M, D)``.
 
@@ -306,7 +320,8 @@ def midpoint_ball(x: Tensor, nb: Neighbourhoods | EdgeList, c: Tensor) -> Tensor
     work, r_fast = fast_midpoint_plan(x.dtype)
     s = c.sqrt()
     r = s * torch.linalg.vector_norm(x, dim=-1, keepdim=True)
-    if r.numel() == 0 or bool(r.max() <= r_fast):
+    # compiled graphs take the exact path (no host-side choice; equal to rounding)
+    if V.eager() and (r.numel() == 0 or bool(r.max() <= r_fast)):
         xw, cw, rw = x.to(work), c.to(work), r.to(work)
         ww = None if nb.w is None else nb.w.to(work)
         invL = 1.0 / ((1.0 - rw) * (1.0 + rw))

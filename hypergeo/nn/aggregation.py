@@ -9,6 +9,7 @@ from ..graph import knn_gather
 from ..graph.batch import check_edge_index, edge_index_to_neighbours
 from ..manifolds import Euclidean, Manifold, PoincareBall
 from ..manifolds import validation as V
+from ..manifolds.precision import float32_math
 from ._checks import check_manifold, check_on
 from ._fused import EdgeList, edge_midpoint_ball, neighbour_midpoint_ball, neighbour_sum
 
@@ -25,6 +26,7 @@ def _mask_weights(mask: Tensor | None, weights: Tensor | None, like: Tensor) -> 
     return m if weights is None else m * weights
 
 
+@float32_math
 def einstein_midpoint(
     x: Tensor,
     weights: Tensor | None = None,
@@ -53,6 +55,7 @@ def einstein_midpoint(
     return manifold.einstein_midpoint(x, w, dim=dim, keepdim=keepdim)
 
 
+@float32_math
 def neighbour_midpoint(
     x: Tensor,
     idx: Tensor,
@@ -114,6 +117,7 @@ def neighbour_midpoint(
         return manifold.einstein_midpoint(knn_gather(x, idx), w, dim=-2)
 
 
+@float32_math
 def edge_midpoint(
     x: Tensor,
     edge_index: Tensor,
@@ -152,7 +156,7 @@ def edge_midpoint(
         raise ValueError(f"x must be a floating-point tensor of shape (..., N, D), got {got}")
     e = check_edge_index(edge_index, x.shape[-2])
     n = x.shape[-2] if num_nodes is None else int(num_nodes)
-    if e.numel() and int(e[1].max()) >= n:
+    if V.eager() and e.numel() and int(e[1].max()) >= n:
         raise ValueError(f"edge_index targets must be < num_nodes = {n}, got {int(e[1].max())}")
     if weights is not None:
         if not isinstance(weights, Tensor) or weights.shape != e.shape[1:]:

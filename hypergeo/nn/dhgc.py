@@ -8,7 +8,7 @@ import torch
 from torch import Tensor, nn
 
 from ..graph import knn_graph, knn_indices
-from ..graph.batch import add_remaining_self_loops, check_batch, check_edge_index
+from ..graph.batch import check_batch, check_edge_index
 from ..manifolds import Manifold
 from ..manifolds import validation as V
 from ._checks import check_features, check_manifold, check_on, check_positive_int
@@ -127,6 +127,9 @@ class DHGC(nn.Module):
 
     def neighbours(self, x: Tensor) -> Tensor:
         """The dynamic graph: ``idx (..., N, k)`` of the geodesic kNN of ``x`` (self included)."""
+        return knn_indices(x.detach(), self._dense_k(x), manifold=self.manifold, sort=False)
+
+    def _dense_k(self, x: Tensor) -> int:
         k = self._k()
         if k > x.shape[-2]:
             raise ValueError(
@@ -134,7 +137,7 @@ class DHGC(nn.Module):
                 f"{tuple(x.shape)}), got k={k}; pass point_mask or batch for clouds of "
                 f"different sizes"
             )
-        return knn_indices(x.detach(), k, manifold=self.manifold, sort=False)
+        return k
 
     def forward(
         self,
@@ -171,9 +174,13 @@ class DHGC(nn.Module):
         check_on(self.manifold, x, "x")
         with V.trusted():
             if edge_index is not None:
-                return self._edges(x, edge_index)
-            if batch is not None:
-                return self._ragged(x, batch)
+                e, w = self._given_edges(x, edge_index)
+                return self._aggregate_edges(x, e, w)
+            if batch is not None:  # the search called here: one graph break when compiled
+                e = knn_graph(
+                    x.detach(), self._k(), self._batch(x, batch), True, manifold=self.manifold
+                )
+                return self._aggregate_edges(x, e, None)
             if idx is None and self.graph_idx is not None:
                 if self.graph_idx.shape[0] != x.shape[-2]:
                     raise ValueError(
@@ -181,8 +188,8 @@ class DHGC(nn.Module):
                         f"faces), got shape {tuple(x.shape)}"
                     )
                 idx, mask = self.graph_idx, self.graph_mask
-            elif idx is None:
-                idx = self.neighbours(x)
+            elif idx is None:  # the search called here: one graph break when compiled
+                idx = knn_indices(x.detach(), self._dense_k(x), manifold=self.manifold, sort=False)
             else:
                 idx, mask = self._check_idx(x, idx, mask)
             return self.act(
@@ -209,7 +216,7 @@ class DHGC(nn.Module):
                 f"idx must be integer neighbour indices of shape (B or 1, {N}, K) for x of shape "
                 f"{tuple(x.shape)}, got {got}"
             )
-        if idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= N):
+        if V.eager() and idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= N):
             raise ValueError(
                 f"idx must hold point indices in [0, {N}) for x of shape {tuple(x.shape)}, got "
                 f"values in [{int(idx.min())}, {int(idx.max())}]"
@@ -229,22 +236,28 @@ class DHGC(nn.Module):
             )
         return idx.to(torch.int64), mask
 
-    def _edges(self, x: Tensor, edge_index: Tensor) -> Tensor:
+    def _given_edges(self, x: Tensor, edge_index: Tensor) -> tuple[Tensor, Tensor | None]:
+        """The validated edge list, with self loops (as weights: see below) if asked for."""
         N = x.shape[-2]
         e = check_edge_index(edge_index, N)
-        if self.add_self_loops:
-            e = add_remaining_self_loops(e, N)
-        return self.act(edge_midpoint(self.linear(x), e, manifold=self.manifold))
+        if not self.add_self_loops:
+            return e, None
+        # add_remaining_self_loops without data-dependent shapes: every node's loop is
+        # appended and the given ones get weight 0 (the same midpoint)
+        loops = torch.arange(N, device=e.device)
+        weights = torch.cat([(e[0] != e[1]).to(x.dtype), torch.ones_like(loops, dtype=x.dtype)])
+        return torch.cat([e, loops.expand(2, N)], dim=1), weights
 
-    def _ragged(self, x: Tensor, batch: Tensor) -> Tensor:
+    def _aggregate_edges(self, x: Tensor, e: Tensor, w: Tensor | None) -> Tensor:
+        return self.act(edge_midpoint(self.linear(x), e, manifold=self.manifold, weights=w))
+
+    def _batch(self, x: Tensor, batch: Tensor) -> Tensor:
         if x.dim() != 2:
             raise ValueError(
                 f"x must have shape (P, {self.in_dim}) (flat points of all graphs) with batch, "
                 f"got {tuple(x.shape)}; dense clouds (B, N, D) take point_mask instead"
             )
-        b = check_batch(batch, x.shape[0], x.device)
-        e = knn_graph(x.detach(), self._k(), b, loop=True, manifold=self.manifold)
-        return self.act(edge_midpoint(self.linear(x), e, manifold=self.manifold))
+        return check_batch(batch, x.shape[0], x.device)
 
     def _masked(self, x: Tensor, point_mask: Tensor) -> Tensor:
         if (
@@ -267,7 +280,8 @@ class DHGC(nn.Module):
         cloud = cloud.unsqueeze(-1).expand(point_mask.shape)[point_mask]
         real = check_on(self.manifold, x[point_mask], "x")
         with V.trusted():
-            out = self._ragged(real, cloud)
+            e = knn_graph(real.detach(), self._k(), cloud, True, manifold=self.manifold)
+            out = self._aggregate_edges(real, e, None)
         return out.new_zeros(*x.shape[:-1], self.out_dim).index_put((point_mask,), out)
 
     def __repr__(self) -> str:

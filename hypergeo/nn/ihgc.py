@@ -131,15 +131,6 @@ class IHGC(nn.Module):
         ``manifold.expmap0`` of them."""
         return clip_features(proj(_pixels(fmap)), self.clip_r)
 
-    def _knn(self, queries: Tensor, points: Tensor, name: str, sort: bool = True) -> Tensor:
-        if self.k > points.shape[-2]:
-            raise ValueError(
-                f"k must be <= the number of {name} points ({points.shape[-2]}), got k={self.k}"
-            )
-        return knn_indices(
-            queries.detach(), self.k, points.detach(), manifold=self.manifold, sort=sort
-        )
-
     def forward(self, mesh: Tensor, shallow: Tensor, deep_hand: Tensor, deep_obj: Tensor) -> Tensor:
         """Attend from each vertex over its mesh / image neighbourhoods; ``-> (B, N, out_dim)``."""
         check_features(mesh, "mesh", self.mesh_dim, min_ndim=3)
@@ -168,43 +159,46 @@ class IHGC(nn.Module):
             V.check_finite(t, name, "a feature map")
         check_on(self.manifold, mesh, "mesh")
         with V.trusted():
-            return self._attend(mesh, shallow, deep_hand, deep_obj)
+            M, k = self.manifold, self.k
+            # the image points s, q, o enter the formula as exp_0 of these tangents, and every
+            # log_0 of them is the tangent itself: the round trip log_0(exp_0(v)) is skipped
+            # (identical, minus float32's saturation of exp_0 at s|v| >~ 8.7)
+            ts = self.image_tangents(shallow, self.proj_shallow)
+            tq = self.image_tangents(deep_hand, self.proj_hand)
+            to = self.image_tangents(deep_obj, self.proj_obj)
 
-    def _attend(self, mesh: Tensor, shallow: Tensor, deep_hand: Tensor, deep_obj: Tensor) -> Tensor:
-        M = self.manifold
-        # the image points s, q, o enter the formula as exp_0 of these tangents, and every
-        # log_0 of them is the tangent itself: the round trip log_0(exp_0(v)) is skipped
-        # (identical, minus float32's saturation of exp_0 at s|v| >~ 8.7)
-        ts = self.image_tangents(shallow, self.proj_shallow)
-        tq = self.image_tangents(deep_hand, self.proj_hand)
-        to = self.image_tangents(deep_obj, self.proj_obj)
+            # the four searches (sizes checked in forward); compiled, one graph break each
+            with torch.no_grad():  # the searches need the points, not their gradients
+                q = mesh.detach()
+                idx_f1 = knn_indices(q, k, manifold=M)
+                idx_f2 = knn_indices(q, k, M.expmap0(ts), manifold=M)
+                # the k attention rows are averaged: the order of Q does not matter
+                idx_q = knn_indices(q, k, M.expmap0(tq), manifold=M, sort=False)
+                idx_k = knn_indices(q, k, M.expmap0(to), manifold=M)
 
-        idx_f1 = self._knn(mesh, mesh, "mesh")
-        with torch.no_grad():  # the searches need the points, not their gradients
-            idx_f2 = self._knn(mesh, M.expmap0(ts), "shallow")
-            # the k attention rows are averaged: the order of Q does not matter
-            idx_q = self._knn(mesh, M.expmap0(tq), "deep_hand", sort=False)
-            idx_k = self._knn(mesh, M.expmap0(to), "deep_obj")
+            # V = W (x) Cat_beta(f1, f2) (+) b = exp_0(r (W1 log f1 + W2 log f2)) (+) b: the two
+            # halves of W act per point before the gather (identical, and k times cheaper).
+            W1, W2 = self.value.weight.split(self.mesh_dim, dim=1)
+            u1 = knn_gather(M.logmap0(mesh) @ W1.T, idx_f1)
+            u2 = knn_gather(ts @ W2.T, idx_f2)
+            u = self.cat_scale * (u1 + u2)
+            bias = self.value.bias
+            if isinstance(M, PoincareBall):  # log_0(exp_0(u) (+) b), fused on per-row scalars
+                b = torch.zeros_like(u[0, 0, 0]) if bias is None else M.project(bias)
+                log_v = exp0_add_log0(u, b, M._curv(u))
+            else:
+                log_v = M.logmap0(
+                    M.expmap0(u) if bias is None else M.mobius_add(M.expmap0(u), bias)
+                )
+            # log_v: (B, N, k, out_dim)
 
-        # V = W (x) Cat_beta(f1, f2) (+) b = exp_0(r (W1 log f1 + W2 log f2)) (+) b: the two
-        # halves of W act per point before the gather (identical, and k times cheaper).
-        W1, W2 = self.value.weight.split(self.mesh_dim, dim=1)
-        u1 = knn_gather(M.logmap0(mesh) @ W1.T, idx_f1)
-        u2 = knn_gather(ts @ W2.T, idx_f2)
-        u = self.cat_scale * (u1 + u2)
-        bias = self.value.bias
-        if isinstance(M, PoincareBall):  # log_0(exp_0(u) (+) b), fused on per-row scalars
-            b = torch.zeros_like(u[0, 0, 0]) if bias is None else M.project(bias)
-            log_v = exp0_add_log0(u, b, M._curv(u))
-        else:
-            log_v = M.logmap0(M.expmap0(u) if bias is None else M.mobius_add(M.expmap0(u), bias))
-        # log_v: (B, N, k, out_dim)
-
-        scores = _attention_scores(tq, to, idx_q, idx_k) / math.sqrt(self.mesh_dim)  # (B, N, k, k)
-        attn = torch.softmax(scores, dim=-1)
-        # mean over the k attention rows of (attn @ log_v) == (column mean of attn) @ log_v
-        weights = attn.mean(dim=-2, keepdim=True)  # (B, N, 1, k)
-        return (weights @ log_v).squeeze(-2)
+            scores = _attention_scores(tq, to, idx_q, idx_k) / math.sqrt(
+                self.mesh_dim
+            )  # (B, N, k, k)
+            attn = torch.softmax(scores, dim=-1)
+            # mean over the k attention rows of (attn @ log_v) == (column mean of attn) @ log_v
+            weights = attn.mean(dim=-2, keepdim=True)  # (B, N, 1, k)
+            return (weights @ log_v).squeeze(-2)
 
     def __repr__(self) -> str:
         return (
