@@ -20,7 +20,7 @@ from hypergeo.nn import DHGC, IHGC, HypAct, MobiusLinear, edge_midpoint, neighbo
 BALL = hypergeo.PoincareBall(c=1.0)
 BF16 = {"device_type": "cpu", "dtype": torch.bfloat16}
 #: relative error ||out_bf16 - out_f32|| / ||out_f32|| allowed per layer (documented)
-TOL = {"MobiusLinear": 0.02, "HypAct": 1e-6, "DHGC": 0.02, "DHGC-edges": 0.02, "IHGC": 0.1}
+TOL = {"MobiusLinear": 0.01, "HypAct": 1e-6, "DHGC": 0.01, "DHGC-edges": 0.01, "IHGC": 0.03}
 
 
 def _rel(a: torch.Tensor, b: torch.Tensor) -> float:

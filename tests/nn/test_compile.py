@@ -23,6 +23,7 @@ from hypergeo.nn import (
     HypAct,
     LogMap0,
     MobiusLinear,
+    beta_concat,
     edge_midpoint,
     einstein_midpoint,
     neighbour_midpoint,
@@ -69,6 +70,7 @@ def fixed_graph_cases() -> dict[str, tuple[torch.nn.Module, torch.Tensor]]:
             X.unsqueeze(0),
         ),
         "edge_midpoint": (Call(lambda x: edge_midpoint(x, EI, manifold=BALL)), X),
+        "beta_concat": (Call(lambda x: beta_concat([x, x.flip(0)], manifold=BALL)), X),
         "DHGC-edge_index": (Call(_dhgc(), EI), X),
         "DHGC-idx-mask": (Call(_dhgc(), idx=IDX, mask=MASK), X.unsqueeze(0)),
         "DHGC-faces": (_dhgc(k=2, faces=FACES), X[:4].unsqueeze(0)),
@@ -99,9 +101,7 @@ def test_fullgraph_compile_equals_eager(name: str) -> None:
         torch.testing.assert_close(gc, ge, rtol=1e-4, atol=1e-6)
 
 
-@pytest.mark.parametrize(
-    "name", ["MobiusLinear", "DHGC-edge_index", "DHGC-idx-mask", "edge_midpoint"]
-)
+@pytest.mark.parametrize("name", list(CASES))
 def test_export(name: str) -> None:
     module, x = CASES[name]
     exported = torch.export.export(module, (x,))
