@@ -30,6 +30,7 @@ import torch
 from torch import Tensor
 
 from ..manifolds import poincare as P
+from ._parallel import run_blocks, workers
 from .gather import _gather_flat
 from .select import smallest_k
 
@@ -37,6 +38,8 @@ from .select import smallest_k
 SPARE = 4
 #: Scores per block of the matrix-product search (16 MiB of float32), which bounds its memory.
 BLOCK_ELEMS = 2**22
+#: Smallest block of scores handed to a worker thread (see :mod:`._parallel`).
+MIN_PARALLEL_ELEMS = 2**18
 #: Coordinates per sub-block of the exact re-rank (4 MiB of float32: within a CPU's last-level
 #: cache; 1 MiB blocks measured 10-20% slower at DHANet sizes, from the Python loop).
 RERANK_ELEMS = 2**20
@@ -128,35 +131,53 @@ def search(
     out = torch.empty(B, N, k, dtype=torch.int64, device=x.device)
     out_dn = torch.empty(B, N, k, dtype=x.dtype, device=x.device)
     out_t = torch.empty(B, N, k, dtype=x.dtype, device=x.device)
-    width = max(M, kk)
-    bb = max(1, min(B, BLOCK_ELEMS // max(1, width * (chunk_size or N or 1))))
-    rows = chunk_size or max(1, BLOCK_ELEMS // max(1, bb * width))
-    for b0 in range(0, B, bb):
-        b1 = min(B, b0 + bb)
-        for r0 in range(0, N, rows):
-            r1 = min(N, r0 + rows)
-            with P._full_precision_matmul():
-                lb = torch.bmm(ops.xa[b0:b1, r0:r1], ops.yaT[b0:b1])  # (bb, n, M)
-            if invalid is not None:
-                lb.masked_fill_(invalid[b0:b1, None, :], inf)
-            if exclude_self:
-                lb.diagonal(offset=r0, dim1=1, dim2=2).fill_(inf)
-            lbk, cand = smallest_k(lb, kk)
-            del lb
-            dn = _candidate_norms(x[b0:b1, r0:r1], y[b0:b1], cand)
-            w = None if ops.w is None else _gather_flat(ops.w[b0:b1], cand).squeeze(-1)
-            t = ops.score(dn, w).masked_fill_(torch.isinf(lbk), inf)  # masked: self, padding
-            tk, pos = t.topk(k, dim=-1, largest=False, sorted=False)
-            out[b0:b1, r0:r1] = cand.gather(-1, pos)
-            out_dn[b0:b1, r0:r1] = dn.gather(-1, pos)
-            out_t[b0:b1, r0:r1] = tk
-            if kk < available:
-                # every point left out has t >= its lb >= the largest candidate lb
-                ok = tk.amax(dim=-1) * (1 + 8 * ops.u) <= lbk.amax(dim=-1)
-                if not bool(ok.all()):
-                    bl, il = (~ok).nonzero(as_tuple=True)
-                    exhaustive(ops, bl + b0, il + r0, k, (out, out_dn, out_t))
+    nw = workers(x.device)
+    blocks = _blocks(B, N, max(M, kk), chunk_size, nw)
+
+    def run(block: tuple[int, int, int, int]) -> None:
+        b0, b1, r0, r1 = block
+        lb = torch.bmm(ops.xa[b0:b1, r0:r1], ops.yaT[b0:b1])  # (bb, n, M)
+        if invalid is not None:
+            lb.masked_fill_(invalid[b0:b1, None, :], inf)
+        if exclude_self:
+            lb.diagonal(offset=r0, dim1=1, dim2=2).fill_(inf)
+        lbk, cand = smallest_k(lb, kk)
+        del lb
+        dn = _candidate_norms(x[b0:b1, r0:r1], y[b0:b1], cand)
+        w = None if ops.w is None else _gather_flat(ops.w[b0:b1], cand).squeeze(-1)
+        t = ops.score(dn, w).masked_fill_(torch.isinf(lbk), inf)  # masked: self, padding
+        tk, pos = t.topk(k, dim=-1, largest=False, sorted=False)
+        out[b0:b1, r0:r1] = cand.gather(-1, pos)
+        out_dn[b0:b1, r0:r1] = dn.gather(-1, pos)
+        out_t[b0:b1, r0:r1] = tk
+        if kk < available:
+            # every point left out has t >= its lb >= the largest candidate lb
+            ok = tk.amax(dim=-1) * (1 + 8 * ops.u) <= lbk.amax(dim=-1)
+            if not bool(ok.all()):
+                bl, il = (~ok).nonzero(as_tuple=True)
+                exhaustive(ops, bl + b0, il + r0, k, (out, out_dn, out_t))
+
+    with P._full_precision_matmul():  # set once: the precision is process-wide
+        run_blocks(run, blocks, nw)
     return out, out_dn, out_t
+
+
+def _blocks(
+    B: int, N: int, width: int, chunk_size: int | None, n_workers: int
+) -> list[tuple[int, int, int, int]]:
+    """``(b0, b1, r0, r1)`` blocks of the batch and query rows, each of at most
+    ``BLOCK_ELEMS`` scores (``chunk_size`` rows if given); with several workers, small
+    enough that each worker gets about four (but at least ``2^18`` scores each)."""
+    elems = BLOCK_ELEMS
+    if n_workers > 1 and chunk_size is None:
+        elems = min(elems, max(MIN_PARALLEL_ELEMS, B * N * width // (4 * n_workers)))
+    bb = max(1, min(B, elems // max(1, width * (chunk_size or N or 1))))
+    rows = chunk_size or max(1, elems // max(1, bb * width))
+    return [
+        (b0, min(B, b0 + bb), r0, min(N, r0 + rows))
+        for b0 in range(0, B, bb)
+        for r0 in range(0, N, rows)
+    ]
 
 
 def _candidate_norms(x: Tensor, y: Tensor, cand: Tensor) -> Tensor:
