@@ -1,0 +1,477 @@
+"""What the kit knows about each model: how to draw its points, its metric and isometries.
+
+A :class:`ModelSpec` describes one model of a geometry independently of any implementation:
+how to turn a few primitive random numbers into points in the regimes that break
+implementations (near the origin, the interior, near the boundary / far out), tangent
+vectors of a given Riemannian length, the metric tensor, how far a point is off the model,
+the conditioning of a point (how much one rounding step of a coordinate grows into a
+geodesic length there), and random isometries. The kit ships specs for the Poincaré ball,
+Euclidean space and the hyperboloid, and finds the spec of a manifold object through a
+registry keyed by class (subclasses inherit their parent's spec)::
+
+    from hypergeo.testing import HyperboloidModel, register_model
+    register_model(MyLorentz, HyperboloidModel())
+
+All primitive numbers are float64; specs build points in float64 and round them to the
+requested dtype once.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from .isometries import (
+    Isometry,
+    euclidean_translation,
+    lorentz_boost,
+    lorentz_rotation,
+    mobius_translation,
+    orthogonal,
+    random_orthogonal,
+    random_unit,
+)
+from .tolerance import boundary_depth
+
+__all__ = [
+    "EuclideanModel",
+    "HyperboloidModel",
+    "ModelSpec",
+    "PoincareBallModel",
+    "curvature_of",
+    "model_for",
+    "register_model",
+    "registered_models",
+]
+
+_F64 = torch.float64
+
+
+def curvature_of(manifold: object) -> float:
+    """The curvature magnitude ``c > 0`` of ``manifold`` (its ``c`` attribute), as a float."""
+    # hypergeo's exact accessor: a fixed PoincareBall's .c is a float32 tensor
+    exact = getattr(manifold, "_curv", None)
+    c = exact(torch.zeros((), dtype=_F64)) if callable(exact) else getattr(manifold, "c", None)
+    if c is None:
+        raise ValueError(
+            f"manifold must expose its curvature magnitude as .c for this model, got "
+            f"{type(manifold).__name__} without one"
+        )
+    value = float(c.detach()) if isinstance(c, Tensor) else float(c)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"manifold.c must be finite and > 0, got {value!r}")
+    return value
+
+
+def _unit(direction: Tensor) -> Tensor:
+    """Rows of ``direction`` normalised; all-zero rows become ``e_1``."""
+    n = torch.linalg.vector_norm(direction, dim=-1, keepdim=True)
+    e1 = torch.zeros_like(direction)
+    e1[..., 0] = 1.0
+    return torch.where(n > 1e-12, direction / n.clamp_min(1e-300), e1)
+
+
+class ModelSpec:
+    """The facts about one model that :func:`~hypergeo.testing.check_manifold` relies on.
+
+    Subclass it for a new model and :func:`register_model` the subclass for your manifold
+    class. Points are ``(..., A)`` with ``A = ambient_dim(D)`` for a ``D``-dimensional
+    manifold. Every method takes the manifold object so that it can read the curvature.
+
+    Regimes are named and ordered simplest first (failure reports shrink towards the first);
+    each point is made from ``(regime, t, direction)`` with ``t in [0, 1]`` (``t = 0`` the
+    mildest end of the regime) and a raw ``direction`` in ``[-1, 1]^A``.
+    """
+
+    #: Name used in reports.
+    name: str = "model"
+    #: Point regimes, simplest first.
+    regimes: tuple[str, ...] = ("interior", "origin", "boundary")
+    #: Smallest manifold dimension the model makes sense in.
+    min_dim: int = 1
+
+    def ambient_dim(self, dim: int) -> int:
+        """Coordinates per point of the ``dim``-dimensional model (``dim`` by default)."""
+        return dim
+
+    def scale(self, manifold: object) -> float:
+        """The model's unit of length ``R`` (``1/sqrt(c)`` for curvature ``-c``)."""
+        return 1.0 / math.sqrt(curvature_of(manifold))
+
+    def points(
+        self,
+        manifold: object,
+        regime: Tensor,
+        t: Tensor,
+        direction: Tensor,
+        dtype: torch.dtype,
+    ) -> Tensor:
+        """Points ``(m, A)`` of ``dtype`` from regime indices ``(m,)``, ``t (m,)``, ``(m, A)``."""
+        raise NotImplementedError
+
+    def origin(self, manifold: object, dim: int, dtype: torch.dtype) -> Tensor:
+        """The origin (base point of ``expmap0``/``logmap0``), ``(A,)``."""
+        raise NotImplementedError
+
+    def extremes(self, manifold: object, dim: int, dtype: torch.dtype) -> dict[str, Tensor]:
+        """Named points ``(A,)`` where gradients must stay finite (origin, boundary, ...)."""
+        raise NotImplementedError
+
+    def inner(self, manifold: object, x: Tensor, u: Tensor, v: Tensor) -> Tensor:
+        """The metric ``<u, v>_x`` of the model, ``(m, A) -> (m,)`` (float64 in, float64 out)."""
+        raise NotImplementedError
+
+    def tangent_norm(self, manifold: object, x: Tensor, u: Tensor) -> Tensor:
+        """``|u|_x = sqrt(<u, u>_x)`` (clamped at 0), ``(m, A) -> (m,)``."""
+        return self.inner(manifold, x, u, u).clamp_min(0).sqrt()
+
+    def error_norm(self, manifold: object, x: Tensor, d: Tensor) -> Tensor:
+        """Size of a difference ``d`` of vectors at ``x`` (positive definite), ``(m,)``.
+
+        The metric norm where the metric is positive definite on all of ``R^A`` (default);
+        a model whose ambient form is indefinite (the hyperboloid) overrides it.
+        """
+        return self.tangent_norm(manifold, x, d)
+
+    def to_tangent(self, manifold: object, x: Tensor, v: Tensor) -> Tensor:
+        """Orthogonal projection of ambient ``v`` onto the tangent space at ``x`` (identity)."""
+        return v
+
+    def tangents(self, manifold: object, x: Tensor, length: Tensor, direction: Tensor) -> Tensor:
+        """Tangent vectors at ``x (m, A)`` of Riemannian length ``length * R`` along ``direction``.
+
+        The default projects ``direction`` onto the tangent space and rescales it with the
+        model's metric; computed in float64 and rounded to ``x.dtype``.
+        """
+        x64 = x.to(_F64)
+        v = self.to_tangent(manifold, x64, direction.to(_F64))
+        n = self.tangent_norm(manifold, x64, v).unsqueeze(-1)
+        e = self.to_tangent(manifold, x64, _unit(torch.ones_like(direction, dtype=_F64)))
+        ne = self.tangent_norm(manifold, x64, e).unsqueeze(-1)
+        v = torch.where(n > 1e-150, v / n.clamp_min(1e-300), e / ne.clamp_min(1e-300))
+        return (v * (length.to(_F64).unsqueeze(-1) * self.scale(manifold))).to(x.dtype)
+
+    def ambient(self, manifold: object, t: Tensor, direction: Tensor, dtype: torch.dtype) -> Tensor:
+        """Arbitrary ambient vectors ``(m, A)`` (on and off the model) to test ``project``."""
+        return (_unit(direction) * (3.0 * t.unsqueeze(-1)) * self.scale(manifold)).to(dtype)
+
+    def residual(self, manifold: object, x: Tensor) -> Tensor:
+        """How far ``x (m, A)`` is off the model, relative (0 on it), ``(m,)``."""
+        raise NotImplementedError
+
+    def tangent_residual(self, manifold: object, x: Tensor, u: Tensor) -> Tensor:
+        """How far ``u`` is from the tangent space at ``x``, relative, ``(m,)`` (0 by default)."""
+        return torch.zeros(x.shape[:-1], dtype=_F64, device=x.device)
+
+    def conditioning(self, manifold: object, x: Tensor) -> Tensor:
+        """``kappa(x) >= 1``, ``(m, A) -> (m,)``: how much coordinate rounding grows at ``x``."""
+        raise NotImplementedError
+
+    def isometries(self, manifold: object, dim: int, generator: torch.Generator) -> list[Isometry]:
+        """A few random isometries of the ``dim``-dimensional model."""
+        return []
+
+
+# --------------------------------------------------------------------------------------------
+# Poincaré ball
+# --------------------------------------------------------------------------------------------
+
+
+class PoincareBallModel(ModelSpec):
+    """The Poincaré ball ``{c|x|^2 < 1}`` of curvature ``-c``: metric ``lambda_x^2 <u, v>``.
+
+    Regimes of ``s|x|`` (``s = sqrt(c)``): ``interior`` ``0.9 t`` (``t = 0`` is the origin
+    itself), ``origin`` ``10^-(2 + 6t)``, ``boundary`` ``1 - 10^-(1 + (k - 1) t)`` with ``k``
+    from :func:`~hypergeo.testing.boundary_depth`. Extremes: the origin and the point on the
+    boundary sphere itself (hypergeo treats it as valid). Conditioning ``1 / (1 - c|x|^2)``.
+    Isometries: two Möbius translations by ``a`` with ``s|a| <= 0.5`` and one orthogonal map.
+    """
+
+    name = "Poincaré ball"
+    regimes = ("interior", "origin", "boundary")
+
+    def __init__(self, boundary_points: bool = True) -> None:
+        #: Include the exact boundary sphere among the extremes of the gradient check.
+        self.boundary_points = bool(boundary_points)
+
+    def points(self, manifold, regime, t, direction, dtype):  # type: ignore[override]
+        t = t.to(_F64)
+        depth = boundary_depth(dtype)
+        frac = torch.where(
+            regime == 0,
+            0.9 * t,
+            torch.where(
+                regime == 1, 10.0 ** (-2.0 - 6.0 * t), 1.0 - 10.0 ** (-1.0 - (depth - 1) * t)
+            ),
+        )
+        x = _unit(direction.to(_F64)) * (frac * self.scale(manifold)).unsqueeze(-1)
+        return x.to(dtype)
+
+    def origin(self, manifold, dim, dtype):  # type: ignore[override]
+        return torch.zeros(dim, dtype=dtype)
+
+    def extremes(self, manifold, dim, dtype):  # type: ignore[override]
+        e = torch.zeros(dim, dtype=_F64)
+        e[0] = 1.0
+        r = self.scale(manifold)
+        eps = torch.finfo(dtype).eps
+        out = {
+            "origin": torch.zeros(dim, dtype=dtype),
+            "one rounding step inside the boundary": (e * r * (1 - eps)).to(dtype),
+        }
+        if self.boundary_points:
+            out["on the boundary"] = (e * r).to(dtype)
+        return out
+
+    def _lam(self, manifold, x: Tensor) -> Tensor:
+        s = math.sqrt(curvature_of(manifold))
+        sx = s * torch.linalg.vector_norm(x.to(_F64), dim=-1)
+        return 2.0 / ((1 - sx).clamp_min(1e-300) * (1 + sx))
+
+    def inner(self, manifold, x, u, v):  # type: ignore[override]
+        return self._lam(manifold, x) ** 2 * (u.to(_F64) * v.to(_F64)).sum(-1)
+
+    def tangent_norm(self, manifold, x, u):  # type: ignore[override]
+        return self._lam(manifold, x) * torch.linalg.vector_norm(u.to(_F64), dim=-1)
+
+    def residual(self, manifold, x):  # type: ignore[override]
+        s = math.sqrt(curvature_of(manifold))
+        return (s * torch.linalg.vector_norm(x.to(_F64), dim=-1) - 1.0).clamp_min(0)
+
+    def conditioning(self, manifold, x):  # type: ignore[override]
+        s = math.sqrt(curvature_of(manifold))
+        sx = (s * torch.linalg.vector_norm(x.to(_F64), dim=-1)).clamp_max(1.0)
+        eps = torch.finfo(x.dtype).eps if x.is_floating_point() else 2**-52
+        return 1.0 / ((1 - sx).clamp_min(eps / 2) * (1 + sx))
+
+    def isometries(self, manifold, dim, generator):  # type: ignore[override]
+        c = curvature_of(manifold)
+        out = []
+        for _ in range(2):
+            frac = 0.5 * float(torch.rand((), generator=generator, dtype=_F64))
+            a = random_unit(dim, generator) * frac / math.sqrt(c)
+            out.append(mobius_translation(a, c))
+        out.append(orthogonal(random_orthogonal(dim, generator)))
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Euclidean space
+# --------------------------------------------------------------------------------------------
+
+
+class EuclideanModel(ModelSpec):
+    """Flat ``R^D`` (unit of length 1): metric ``<u, v>``.
+
+    Regimes of ``|x|``: ``interior`` ``2t``, ``origin`` ``10^-(2 + 6t)``, ``far``
+    ``10^(1 + 5t)`` (huge inputs). Conditioning ``max(1, |x|)`` (coordinates round relative
+    to their size). Isometries: a translation, a translation far out, an orthogonal map.
+    """
+
+    name = "Euclidean space"
+    regimes = ("interior", "origin", "far")
+
+    def scale(self, manifold):  # type: ignore[override]
+        return 1.0
+
+    def points(self, manifold, regime, t, direction, dtype):  # type: ignore[override]
+        t = t.to(_F64)
+        r = torch.where(
+            regime == 0,
+            2.0 * t,
+            torch.where(regime == 1, 10.0 ** (-2.0 - 6.0 * t), 10.0 ** (1 + 5 * t)),
+        )
+        return (_unit(direction.to(_F64)) * r.unsqueeze(-1)).to(dtype)
+
+    def origin(self, manifold, dim, dtype):  # type: ignore[override]
+        return torch.zeros(dim, dtype=dtype)
+
+    def extremes(self, manifold, dim, dtype):  # type: ignore[override]
+        e = torch.zeros(dim, dtype=_F64)
+        e[0] = 1.0
+        return {"origin": torch.zeros(dim, dtype=dtype), "far out": (1e6 * e).to(dtype)}
+
+    def inner(self, manifold, x, u, v):  # type: ignore[override]
+        return (u.to(_F64) * v.to(_F64)).sum(-1)
+
+    def residual(self, manifold, x):  # type: ignore[override]
+        return torch.zeros(x.shape[:-1], dtype=_F64, device=x.device)
+
+    def conditioning(self, manifold, x):  # type: ignore[override]
+        return torch.linalg.vector_norm(x.to(_F64), dim=-1).clamp_min(1.0)
+
+    def isometries(self, manifold, dim, generator):  # type: ignore[override]
+        return [
+            euclidean_translation(random_unit(dim, generator)),
+            euclidean_translation(100.0 * random_unit(dim, generator)),
+            orthogonal(random_orthogonal(dim, generator)),
+        ]
+
+
+# --------------------------------------------------------------------------------------------
+# hyperboloid (Lorentz model)
+# --------------------------------------------------------------------------------------------
+
+
+def _minkowski(x: Tensor, y: Tensor) -> Tensor:
+    """``<x, y>_L = -x_0 y_0 + <x_1:, y_1:>``, ``(..., A) -> (...)``."""
+    p = x * y
+    return p[..., 1:].sum(-1) - p[..., 0]
+
+
+class HyperboloidModel(ModelSpec):
+    """The hyperboloid ``-x0^2 + |x_1:|^2 = -1/c``, ``x0 > 0``, time coordinate first.
+
+    Points of a ``D``-dimensional model are ``(..., D+1)``; the metric is the Minkowski
+    product ``<u, v>_L = -u0 v0 + <u_1:, v_1:>`` on tangent vectors (``<x, u>_L = 0``).
+    Regimes of the geodesic distance ``rho`` from the origin ``(1/sqrt(c), 0, ...)`` in
+    units of ``R = 1/sqrt(c)``: ``interior`` ``2t``, ``origin`` ``10^-(2 + 6t)``, ``far``
+    ``2 + (rho_max - 2) t`` with ``rho_max = ln 2 + (k/2) ln 10`` (``k`` from
+    :func:`~hypergeo.testing.boundary_depth`: 7.6 in float64, 3.6 in float32).
+
+    Conditioning ``kappa = (sqrt(c) x0)^2 = cosh(rho)^2``: a tangent vector at a point far
+    out has coordinates about ``e^rho`` times its length, so its Minkowski norm is known only
+    to ``eps cosh(rho)^2`` once the coordinates are rounded (the ball's ``1 / (1 - c|x|^2)``
+    at the same distance is ``cosh(rho / 2)^2``, the same order). ``rho_max`` puts the
+    deepest points at the conditioning of the ball's deepest boundary regime.
+    Isometries: two boosts of rapidity up to 1 and one rotation of the space coordinates.
+    Register it for a Lorentz manifold class with ``register_model(Lorentz, HyperboloidModel())``.
+    """
+
+    name = "hyperboloid"
+    regimes = ("interior", "origin", "far")
+
+    def ambient_dim(self, dim: int) -> int:
+        return dim + 1
+
+    @staticmethod
+    def rho_max(dtype: torch.dtype) -> float:
+        """Distance from the origin of the deepest ``far`` points, in units of ``R``."""
+        return math.log(2.0) + 0.5 * boundary_depth(dtype) * math.log(10.0)
+
+    def _point(self, manifold, rho: Tensor, unit: Tensor) -> Tensor:
+        r = self.scale(manifold)
+        x0 = torch.cosh(rho).unsqueeze(-1) * r
+        xs = torch.sinh(rho).unsqueeze(-1) * unit * r
+        return torch.cat([x0, xs], dim=-1)
+
+    def points(self, manifold, regime, t, direction, dtype):  # type: ignore[override]
+        t = t.to(_F64)
+        rho_max = self.rho_max(dtype)
+        rho = torch.where(
+            regime == 0,
+            2.0 * t,
+            torch.where(regime == 1, 10.0 ** (-2.0 - 6.0 * t), 2.0 + (rho_max - 2.0) * t),
+        )
+        return self._point(manifold, rho, _unit(direction.to(_F64)[..., 1:])).to(dtype)
+
+    def origin(self, manifold, dim, dtype):  # type: ignore[override]
+        o = torch.zeros(dim + 1, dtype=_F64)
+        o[0] = self.scale(manifold)
+        return o.to(dtype)
+
+    def extremes(self, manifold, dim, dtype):  # type: ignore[override]
+        e = torch.zeros(dim, dtype=_F64)
+        e[0] = 1.0
+        rho = torch.tensor(self.rho_max(dtype), dtype=_F64)
+        return {
+            "origin": self.origin(manifold, dim, dtype),
+            "far out": self._point(manifold, rho, e).to(dtype),
+        }
+
+    def inner(self, manifold, x, u, v):  # type: ignore[override]
+        return _minkowski(u.to(_F64), v.to(_F64))
+
+    def error_norm(self, manifold, x, d):  # type: ignore[override]
+        # d = t + a x with t tangent: |t|_L^2 + a^2 / c = <d, d>_L + 2 c <x, d>_L^2
+        c = curvature_of(manifold)
+        x, d = x.to(_F64), d.to(_F64)
+        xd = _minkowski(x, d)
+        return (_minkowski(d, d) + 2 * c * xd * xd).clamp_min(0).sqrt()
+
+    def to_tangent(self, manifold, x, v):  # type: ignore[override]
+        c = curvature_of(manifold)
+        return v + c * _minkowski(x, v).unsqueeze(-1) * x
+
+    def ambient(self, manifold, t, direction, dtype):  # type: ignore[override]
+        d = direction.to(_F64) * (3.0 * t.unsqueeze(-1)) * self.scale(manifold)
+        return d.to(dtype)
+
+    def residual(self, manifold, x):  # type: ignore[override]
+        c = curvature_of(manifold)
+        x = x.to(_F64)
+        off = (_minkowski(x, x) + 1.0 / c).abs() / ((x * x).sum(-1) + 1.0 / c)
+        wrong_sheet = (x[..., 0] <= 0).to(_F64)
+        return off + wrong_sheet
+
+    def tangent_residual(self, manifold, x, u):  # type: ignore[override]
+        x, u = x.to(_F64), u.to(_F64)
+        den = torch.linalg.vector_norm(x, dim=-1) * torch.linalg.vector_norm(u, dim=-1)
+        return _minkowski(x, u).abs() / den.clamp_min(1e-300)
+
+    def conditioning(self, manifold, x):  # type: ignore[override]
+        s = math.sqrt(curvature_of(manifold))
+        return (s * x[..., 0].to(_F64).abs()).clamp_min(1.0) ** 2
+
+    def isometries(self, manifold, dim, generator):  # type: ignore[override]
+        out = []
+        for _ in range(2):
+            beta = 2 * float(torch.rand((), generator=generator, dtype=_F64)) - 1
+            out.append(lorentz_boost(random_unit(dim, generator), beta))
+        out.append(lorentz_rotation(random_orthogonal(dim, generator)))
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# registry
+# --------------------------------------------------------------------------------------------
+
+_REGISTRY: dict[type, ModelSpec] = {}
+
+
+def register_model(cls: type, spec: ModelSpec) -> None:
+    """Use ``spec`` for instances of ``cls`` and its subclasses (replaces an earlier entry).
+
+    Example:
+        >>> from hypergeo.testing import PoincareBallModel, register_model
+        >>> class MyBall:  # any object with the documented interface and a .c
+        ...     c = 1.0
+        >>> register_model(MyBall, PoincareBallModel())
+    """
+    if not isinstance(cls, type):
+        raise ValueError(f"cls must be a class, got {cls!r}")
+    if not isinstance(spec, ModelSpec):
+        raise ValueError(f"spec must be a ModelSpec, got {type(spec).__name__}")
+    _REGISTRY[cls] = spec
+
+
+def registered_models() -> dict[type, ModelSpec]:
+    """A copy of the registry: manifold class -> spec."""
+    return dict(_REGISTRY)
+
+
+def model_for(manifold: object) -> ModelSpec:
+    """The spec registered for ``type(manifold)`` or its nearest registered base class."""
+    for cls in type(manifold).__mro__:
+        if cls in _REGISTRY:
+            return _REGISTRY[cls]
+    raise ValueError(
+        f"no model is registered for {type(manifold).__name__}: pass model=PoincareBallModel(), "
+        "EuclideanModel(), HyperboloidModel() or your own ModelSpec, or call "
+        "hypergeo.testing.register_model(YourManifold, spec) once"
+    )
+
+
+def _register_shipped() -> None:
+    from .. import manifolds
+
+    register_model(manifolds.PoincareBall, PoincareBallModel())
+    register_model(manifolds.Euclidean, EuclideanModel())
+    lorentz = getattr(manifolds, "Lorentz", None)  # the hyperboloid, once it ships
+    if isinstance(lorentz, type):
+        register_model(lorentz, HyperboloidModel())
+
+
+_register_shipped()
