@@ -198,6 +198,25 @@ def _simpler_values(x: float, signed: bool) -> list[float]:
     return [v for v in out if v != x]
 
 
+def _bulk(latent: Latent, spec: ModelSpec) -> Iterable[Latent]:
+    """Big steps first: every slot simplified at once."""
+    yield replace(
+        latent,
+        regime=torch.zeros_like(latent.regime),
+        tregime=torch.zeros_like(latent.tregime),
+    )
+    yield replace(latent, t=torch.zeros_like(latent.t))
+    yield replace(latent, weights=torch.zeros_like(latent.weights))
+    yield replace(latent, amb_t=torch.zeros_like(latent.amb_t))
+    for value in (0.0, 1.0):
+        yield replace(latent, tlen=torch.full_like(latent.tlen, value))
+    e1 = torch.zeros_like(latent.direction)
+    e1[..., 0] = 1.0
+    yield replace(latent, direction=e1)
+    yield replace(latent, tdirection=torch.ones_like(latent.tdirection))
+    yield replace(latent, amb_dir=torch.ones_like(latent.amb_dir))
+
+
 def _candidates(latent: Latent, spec: ModelSpec) -> Iterable[Latent]:
     """Simpler variants of a one-row latent, most aggressive first."""
     # fewer dimensions: keep the leading coordinates
@@ -212,6 +231,7 @@ def _candidates(latent: Latent, spec: ModelSpec) -> Iterable[Latent]:
         )
     if latent.iso_seed != 0:
         yield replace(latent, iso_seed=0)
+    yield from _bulk(latent, spec)
     # simpler regimes (index 0 is the simplest)
     for field_name in ("regime", "tregime"):
         value = getattr(latent, field_name)
@@ -240,20 +260,23 @@ def _candidates(latent: Latent, spec: ModelSpec) -> Iterable[Latent]:
 
 
 def _shrink(setup: _Setup, name: str, latent: Latent, budget: int) -> Latent:
-    """Greedy: accept any simpler one-row variant that still fails, until none or out of budget."""
+    """Greedy passes over the candidates; keep every simpler variant that still fails."""
     best, best_c = latent, _complexity(latent)
     calls = 0
     improved = True
     while improved and calls < budget:
         improved = False
         for cand in _candidates(best, setup.spec):
+            cc = _complexity(cand)
+            if cc >= best_c:
+                continue
             calls += 1
             if calls > budget:
                 break
-            cc = _complexity(cand)
-            if cc < best_c and _fails(setup, name, cand):
+            if _fails(setup, name, cand):
                 best, best_c, improved = cand, cc, True
-                break
+                if cand.dim != latent.dim:
+                    break  # the candidate list depends on the dimension: start over
     return best
 
 

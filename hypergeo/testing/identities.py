@@ -94,10 +94,14 @@ class Record:
         size = self.spec.tangent_norm(self.manifold, x, e)
         self.add(label, err, self.tol.allowed(self.R, size, kappa))
 
-    def on_model(self, label: str, pts: Tensor, kappa: Tensor) -> None:
-        """``residual(pts) <= kappa (atol + rtol)`` (relative distance off the model)."""
+    def on_model(self, label: str, pts: Tensor) -> None:
+        """``residual(pts) <= atol + rtol`` (relative distance off the model).
+
+        No conditioning factor: that of a point off the model says nothing.
+        """
         res = self.spec.residual(self.manifold, _rows(pts, self.n))
-        self.add(label, res, kappa * (self.tol.atol + self.tol.rtol))
+        allowed = torch.full((self.n,), self.tol.atol + self.tol.rtol, dtype=_F64)
+        self.add(label, res, allowed)
 
     def tangent_at(self, label: str, at: Tensor, u: Tensor, kappa: Tensor) -> None:
         """``u`` lies in the tangent space at ``at``."""
@@ -155,7 +159,7 @@ def exp_log(m, k: Case, r: Record) -> None:
     r.points("exp_x(log_x(y)) = y", back, k.y, r.kappa(k.x, k.y))
     e = m.expmap(k.x, k.u)
     r.finite("exp_x(u) finite", e)
-    r.on_model("exp_x(u) on the manifold", e, r.kappa(k.x, e))
+    r.on_model("exp_x(u) on the manifold", e)
     r.tangents("log_x(exp_x(u)) = u", k.x, m.logmap(k.x, e), k.u, r.kappa(k.x, e))
     r.points("exp_x(0) = x", m.expmap(k.x, torch.zeros_like(k.u)), k.x, r.kappa(k.x))
     r.tangents("log_x(x) = 0", k.x, m.logmap(k.x, k.x), torch.zeros_like(k.u), r.kappa(k.x))
@@ -166,7 +170,7 @@ def origin_maps(m, k: Case, r: Record) -> None:
     o = k.o.expand_as(k.x)
     e0 = m.expmap0(k.u0)
     r.finite("expmap0(u) finite", e0)
-    r.on_model("expmap0(u) on the manifold", e0, r.kappa(e0))
+    r.on_model("expmap0(u) on the manifold", e0)
     r.points("expmap0(u) = exp_o(u)", e0, m.expmap(o, k.u0), r.kappa(e0))
     r.tangents("logmap0(y) = log_o(y)", o, m.logmap0(k.y), m.logmap(o, k.y), r.kappa(k.y))
     r.tangents("logmap0(expmap0(u)) = u", o, m.logmap0(e0), k.u0, r.kappa(e0))
@@ -216,7 +220,7 @@ def isometry(m, k: Case, r: Record) -> None:
     for g in k.isometries:
         gx, gy = g(k.x), g(k.y)
         kap = r.kappa(k.x, k.y, gx, gy)
-        r.on_model(f"{g!r} maps points onto the manifold", gx, r.kappa(k.x, gx))
+        r.on_model(f"{g!r} maps points onto the manifold", gx)
         r.scalars(f"d(gx, gy) = d(x, y) for g = {g!r}", m.dist(gx, gy), d, kap)
 
 
@@ -246,7 +250,7 @@ def midpoint(m, k: Case, r: Record) -> None:
     kap = r.kappa(k.x, k.y, k.z)
     mid = m.einstein_midpoint(X, k.w)
     r.finite("midpoint finite", mid)
-    r.on_model("midpoint on the manifold", mid, kap)
+    r.on_model("midpoint on the manifold", mid)
     same = m.einstein_midpoint(torch.stack([k.x, k.x, k.x], dim=-2), k.w)
     r.points("midpoint of copies of x = x", same, k.x, r.kappa(k.x))
     r.points("midpoint(X, 3 w) = midpoint(X, w)", m.einstein_midpoint(X, 3 * k.w), mid, kap)
@@ -330,7 +334,7 @@ def projection(m, k: Case, r: Record) -> None:
     r.points("project(x) = x on the manifold", m.project(k.x), k.x, r.kappa(k.x))
     pp = m.project(k.p)
     r.finite("project(p) finite", pp)
-    r.on_model("project(p) on the manifold", pp, r.kappa(pp))
+    r.on_model("project(p) on the manifold", pp)
     r.points("project(project(p)) = project(p)", m.project(pp), pp, r.kappa(pp))
 
 

@@ -133,13 +133,15 @@ def check_layer(
     regimes: Sequence[str] | None = None,
     tol: Tolerance | None = None,
     min_points: int | None = None,
+    extremes: bool = True,
     raise_on_failure: bool = True,
 ) -> LayerReport:
     """Check a layer on points of ``manifold``: points out, finite forward/backward, equivariance.
 
     The input is ``x: (*batch, points, A)`` drawn from every regime of the model (``A = dim``
-    on the ball, ``dim + 1`` on the hyperboloid), ``examples`` draws plus one set of
-    coincident points. Checks, each reported with the smallest failing input found (batch
+    on the ball, ``dim + 1`` on the hyperboloid), ``examples`` draws, one set of coincident
+    points and (``extremes``) one set cycling through the model's extreme points (the origin,
+    the boundary / far out). Checks, each reported with the smallest failing input found (batch
     and point count shrunk):
 
     - ``points to points``: the output is finite and lies on ``manifold_out``;
@@ -165,6 +167,7 @@ def check_layer(
         regimes: point regimes of the inputs (default all).
         tol: tolerance (default :func:`tolerance` of ``dtype``).
         min_points: smallest point count to shrink to (default ``layer.k`` or 1).
+        extremes: also feed the model's extreme points.
         raise_on_failure: raise :class:`CheckError` if a check fails.
 
     Example:
@@ -207,6 +210,10 @@ def check_layer(
     ]
     one = _draw_points(spec, manifold, (1,), dim, dtype, gen, regime_idx)
     inputs.append(one.expand(*shape, one.shape[-1]).contiguous())
+    if extremes:
+        ext = torch.stack(list(spec.extremes(manifold, dim, dtype).values()))
+        cyc = ext[torch.arange(points) % ext.shape[0]]
+        inputs.append(cyc.expand(*shape, cyc.shape[-1]).contiguous())
     inputs = [x.to(device) if device is not None else x for x in inputs]
 
     checks = ["points to points", "finite backward"] + [
@@ -236,8 +243,7 @@ def check_layer(
         if not bool(torch.isfinite(flat).all()):
             reasons.append(f"{int((~torch.isfinite(flat)).sum())} output values are not finite")
         res = spec_out.residual(manifold_out, flat)
-        kap = spec_out.conditioning(manifold_out, flat)
-        bad = ~(res <= kap * (tol.atol + tol.rtol))
+        bad = ~(res <= tol.atol + tol.rtol)
         if bool(bad.any()):
             reasons.append(
                 f"{int(bad.sum())} of {flat.shape[0]} output points are off the output manifold "

@@ -143,10 +143,13 @@ class ModelSpec:
         """Tangent vectors at ``x (m, A)`` of Riemannian length ``length * R`` along ``direction``.
 
         The default projects ``direction`` onto the tangent space and rescales it with the
-        model's metric; computed in float64 and rounded to ``x.dtype``.
+        model's metric (projected twice, as in Gram-Schmidt with reorthogonalisation); computed
+        in float64 and rounded to ``x.dtype``.
         """
         x64 = x.to(_F64)
+        # projected twice: a direction close to the normal cancels in the first projection
         v = self.to_tangent(manifold, x64, direction.to(_F64))
+        v = self.to_tangent(manifold, x64, v)
         n = self.tangent_norm(manifold, x64, v).unsqueeze(-1)
         e = self.to_tangent(manifold, x64, _unit(torch.ones_like(direction, dtype=_F64)))
         ne = self.tangent_norm(manifold, x64, e).unsqueeze(-1)
@@ -408,6 +411,8 @@ class HyperboloidModel(ModelSpec):
 
     def tangent_residual(self, manifold, x, u):  # type: ignore[override]
         x, u = x.to(_F64), u.to(_F64)
+        big = u.abs().amax(dim=-1, keepdim=True)
+        u = u / torch.where(big > 0, big, torch.ones_like(big))  # no underflow in the norms
         den = torch.linalg.vector_norm(x, dim=-1) * torch.linalg.vector_norm(u, dim=-1)
         return _minkowski(x, u).abs() / den.clamp_min(1e-300)
 

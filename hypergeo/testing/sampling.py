@@ -9,7 +9,8 @@ so both engines draw the same kinds of examples and both shrink the same numbers
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import torch
 from torch import Tensor
@@ -105,7 +106,8 @@ class Case:
 
     ``x, y, z: (n, A)`` points; ``u, v: (n, A)`` tangent at ``x``; ``u0, v0`` the same
     lengths and directions at the origin ``o (A,)``; ``w: (n, 3)`` positive weights;
-    ``p: (n, A)`` ambient vectors; ``g: (n, A)`` Euclidean gradients; ``isometries`` to apply.
+    ``p: (n, A)`` ambient vectors; ``g: (n, A)`` Euclidean gradients; ``isometries`` to apply
+    (drawn on first use).
     """
 
     dim: int
@@ -120,8 +122,15 @@ class Case:
     w: Tensor
     p: Tensor
     g: Tensor
-    isometries: list[Isometry]
     regimes: list[tuple[str, str, str]]
+    isometry_source: Callable[[], list[Isometry]]
+    _isometries: list[Isometry] | None = field(default=None, repr=False)
+
+    @property
+    def isometries(self) -> list[Isometry]:
+        if self._isometries is None:
+            self._isometries = list(self.isometry_source())
+        return self._isometries
 
     @property
     def n(self) -> int:
@@ -181,9 +190,13 @@ def materialise(
     p = spec.ambient(manifold, latent.amb_t, latent.amb_dir, dtype)
     g = latent.tdirection[:, 1].to(dtype) / spec.scale(manifold)
     w = (0.1 + 0.9 * latent.weights).to(dtype)
-    if isometries is None:
+
+    def isometry_source() -> list[Isometry]:
+        if isometries is not None:
+            return list(isometries)
         gen = torch.Generator().manual_seed(latent.iso_seed)
-        isometries = spec.isometries(manifold, dim, gen)
+        return spec.isometries(manifold, dim, gen)
+
     dev = torch.device(device) if device is not None else torch.device("cpu")
     return Case(
         dim=dim,
@@ -198,6 +211,6 @@ def materialise(
         w=w.to(dev),
         p=p.to(dev),
         g=g.to(dev),
-        isometries=list(isometries),
+        isometry_source=isometry_source,
         regimes=[tuple(spec.regimes[int(i)] for i in row) for row in latent.regime],
     )

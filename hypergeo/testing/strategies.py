@@ -75,11 +75,12 @@ def regimes(manifold: object, *, model: ModelSpec | None = None) -> st.SearchStr
 
 
 def _unit_floats() -> st.SearchStrategy[float]:
-    return st.floats(0.0, 1.0, allow_nan=False)
+    return st.floats(0.0, 1.0, allow_nan=False, allow_subnormal=False)
 
 
 def _coords(A: int) -> st.SearchStrategy[list[float]]:
-    return st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=A, max_size=A)
+    coord = st.floats(-1.0, 1.0, allow_nan=False, allow_subnormal=False)
+    return st.lists(coord, min_size=A, max_size=A)
 
 
 @st.composite
@@ -138,7 +139,11 @@ def tangent_vectors(
     model: ModelSpec | None = None,
 ) -> Tensor:
     """Tangent vectors at the points ``x (n, A)``: Riemannian length in ``[0, max_len] R``
-    (``R = 1/sqrt(c)``) or short (``10^-8 .. 10^-2 R``), random direction."""
+    (``R = 1/sqrt(c)``) or short (``10^-8 .. 10^-2 R``), random direction.
+
+    No strategy here draws subnormal numbers: they carry no relative precision, so no
+    identity can hold to a relative tolerance on them.
+    """
     spec = model if model is not None else model_for(manifold)
     n, A = x.shape[0], x.shape[-1]
     lengths = []
