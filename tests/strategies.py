@@ -1,9 +1,10 @@
 """Hypothesis strategies and tolerances shared by the manifold tests.
 
 Points are drawn in the ball of radius ``R = 1/sqrt(c)`` in three regimes (near the origin,
-the interior, near the boundary), curvatures log-uniformly in ``[1e-6, 1e2]``. Every test uses
-``PROPERTY_SETTINGS`` (modest ``max_examples``, no deadline); set
-``HYPERGEO_MAX_EXAMPLES`` to run more examples locally.
+the interior, near the boundary), curvatures log-uniformly in ``[1e-6, 1e2]``. Points and
+curvatures come from the public kit (``hypergeo.testing.strategies``), so these tests and
+``check_manifold`` draw from the same regimes. Every test uses ``PROPERTY_SETTINGS`` (modest
+``max_examples``, no deadline); set ``HYPERGEO_MAX_EXAMPLES`` to run more examples locally.
 """
 
 from __future__ import annotations
@@ -16,6 +17,9 @@ import torch
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from torch import Tensor
+
+from hypergeo import PoincareBall
+from hypergeo.testing import strategies as kit
 
 PROPERTY_SETTINGS = settings(
     max_examples=int(os.environ.get("HYPERGEO_MAX_EXAMPLES", "30")),
@@ -37,28 +41,10 @@ class Tol:
 #: Tight in float64, looser in float32 (inputs near the boundary amplify rounding).
 TOL = {torch.float64: Tol(rtol=1e-9, atol=1e-9), torch.float32: Tol(rtol=1e-3, atol=1e-3)}
 
-#: Deepest boundary regime per dtype: the point sits ``10**-depth`` of the radius inside.
-BOUNDARY_DEPTH = {torch.float64: 6.0, torch.float32: 2.5}
-
 REGIMES = ("origin", "interior", "boundary")
 
-
-def curvatures(lo: float = 1e-6, hi: float = 1e2) -> st.SearchStrategy[float]:
-    """Curvature magnitudes ``c``, log-uniform in ``[lo, hi]``."""
-    return st.floats(math.log10(lo), math.log10(hi)).map(lambda e: 10.0**e)
-
-
-@st.composite
-def radius_fractions(
-    draw: st.DrawFn, dtype: torch.dtype, regimes: tuple[str, ...] = REGIMES
-) -> float:
-    """``|x| / R`` in one of the regimes: ``origin`` (1e-8..1e-2), ``interior``, ``boundary``."""
-    regime = draw(st.sampled_from(regimes))
-    if regime == "origin":
-        return 10.0 ** draw(st.floats(-8.0, -2.0))
-    if regime == "interior":
-        return draw(st.floats(0.0, 0.9))
-    return 1.0 - 10.0 ** draw(st.floats(-BOUNDARY_DEPTH[dtype], -1.0))
+#: Curvature magnitudes ``c``, log-uniform in ``[lo, hi]`` (the kit's strategy).
+curvatures = kit.curvatures
 
 
 @st.composite
@@ -71,22 +57,19 @@ def directions(draw: st.DrawFn, dim: int) -> list[float]:
     return [t / n for t in v]
 
 
-@st.composite
 def ball_points(
-    draw: st.DrawFn,
     c: float,
     dtype: torch.dtype,
     n: int,
     dim: int,
     regimes: tuple[str, ...] = REGIMES,
-) -> Tensor:
-    """``n`` points of the ball of curvature ``-c`` as a ``(n, dim)`` tensor of ``dtype``."""
-    radius = 1.0 / math.sqrt(c)
-    rows = []
-    for _ in range(n):
-        frac = draw(radius_fractions(dtype, regimes))
-        rows.append([radius * frac * t for t in draw(directions(dim))])
-    return torch.tensor(rows, dtype=dtype)
+) -> st.SearchStrategy[Tensor]:
+    """``n`` points of the ball of curvature ``-c`` as a ``(n, dim)`` tensor of ``dtype``:
+    ``sqrt(c)|x|`` in ``1e-8..1e-2`` (origin), ``0..0.9`` (interior) or down to
+    ``10**-k`` inside the boundary, ``k = hypergeo.testing.boundary_depth(dtype)`` (6 in
+    float64, 2.5 in float32), from ``hypergeo.testing.strategies.points``.
+    """
+    return kit.points(PoincareBall(c), n=n, dim=dim, dtype=dtype, regimes=regimes)
 
 
 @st.composite
