@@ -182,7 +182,7 @@ def _complexity(latent: Latent) -> float:
     """Smaller is simpler: dimension, regimes, then how simple the numbers are."""
     return (
         1000.0 * latent.dim
-        + 10.0 * float(latent.regime.sum() + latent.tregime.sum())
+        + 10.0 * float(latent.regime.sum() + latent.tregime.sum() + latent.close.sum())
         + sum(
             _value_cost(getattr(latent, f))
             for f in ("t", "tlen", "weights", "amb_t", "direction", "tdirection", "amb_dir")
@@ -204,6 +204,7 @@ def _bulk(latent: Latent, spec: ModelSpec) -> Iterable[Latent]:
         latent,
         regime=torch.zeros_like(latent.regime),
         tregime=torch.zeros_like(latent.tregime),
+        close=torch.zeros_like(latent.close),
     )
     yield replace(latent, t=torch.zeros_like(latent.t))
     yield replace(latent, weights=torch.zeros_like(latent.weights))
@@ -233,6 +234,8 @@ def _candidates(latent: Latent, spec: ModelSpec) -> Iterable[Latent]:
         yield replace(latent, iso_seed=0)
     yield from _bulk(latent, spec)
     # simpler regimes (index 0 is the simplest)
+    if int(latent.close.sum()) != 0:
+        yield replace(latent, close=torch.zeros_like(latent.close))
     for field_name in ("regime", "tregime"):
         value = getattr(latent, field_name)
         for j in range(value.shape[-1]):

@@ -71,28 +71,43 @@ class Record:
         allowed = allowed.detach().to(_F64).expand(self.n).reshape(self.n) + self.floor
         self.checks.append(Check(label, err.cpu(), allowed.cpu()))
 
-    def points(self, label: str, actual: Tensor, expected: Tensor, kappa: Tensor) -> None:
-        """``max_i |actual_i - expected_i| <= kappa (atol R + rtol max_i |expected_i|)``."""
+    # Comparisons: ``err <= kappa_abs atol R + kappa rtol |expected|``. ``kappa`` is the
+    # conditioning of the points involved; the absolute part carries a conditioning only
+    # where a point was rounded to the dtype on the way (``kappa_abs``: an intermediate point
+    # or one the kit computed), since exact inputs determine the answer exactly.
+
+    def points(
+        self, label: str, actual: Tensor, expected: Tensor, kappa: Tensor, kappa_abs=1.0
+    ) -> None:
+        """``max_i |actual_i - expected_i| <= kappa_abs atol R + kappa rtol max_i |e_i|``."""
         a, e = _rows(actual, self.n), _rows(expected, self.n)
         err = (a - e).abs().amax(dim=-1)
         size = e.abs().amax(dim=-1)
-        self.add(label, err, self.tol.allowed(self.R, size, kappa))
+        self.add(label, err, self.tol.allowed(self.R, size, kappa, kappa_abs))
 
-    def scalars(self, label: str, actual: Tensor, expected: Tensor, kappa: Tensor) -> None:
-        """``|actual - expected| <= kappa (atol R + rtol |expected|)`` (lengths, distances)."""
+    def scalars(
+        self, label: str, actual: Tensor, expected: Tensor, kappa: Tensor, kappa_abs=1.0
+    ) -> None:
+        """``|actual - expected| <= kappa_abs atol R + kappa rtol |expected|`` (lengths)."""
         a = actual.detach().to(_F64).reshape(self.n)
         e = expected.detach().to(_F64).reshape(self.n)
-        self.add(label, (a - e).abs(), self.tol.allowed(self.R, e.abs(), kappa))
+        self.add(label, (a - e).abs(), self.tol.allowed(self.R, e.abs(), kappa, kappa_abs))
 
     def tangents(
-        self, label: str, at: Tensor, actual: Tensor, expected: Tensor, kappa: Tensor
+        self,
+        label: str,
+        at: Tensor,
+        actual: Tensor,
+        expected: Tensor,
+        kappa: Tensor,
+        kappa_abs=1.0,
     ) -> None:
-        """``|actual - expected|_at <= kappa (atol R + rtol |expected|_at)`` in the metric."""
+        """``|actual - expected|_at <= kappa_abs atol R + kappa rtol |expected|_at``."""
         a, e = _rows(actual, self.n), _rows(expected, self.n)
         x = _rows(at, self.n)
         err = self.spec.error_norm(self.manifold, x, a - e)
         size = self.spec.tangent_norm(self.manifold, x, e)
-        self.add(label, err, self.tol.allowed(self.R, size, kappa))
+        self.add(label, err, self.tol.allowed(self.R, size, kappa, kappa_abs))
 
     def on_model(self, label: str, pts: Tensor) -> None:
         """``residual(pts) <= atol + rtol`` (relative distance off the model).
@@ -156,11 +171,14 @@ def exp_log(m, k: Case, r: Record) -> None:
     w = m.logmap(k.x, k.y)
     r.tangent_at("log_x(y) is tangent at x", k.x, w, r.kappa(k.x))
     back = m.expmap(k.x, w)
-    r.points("exp_x(log_x(y)) = y", back, k.y, r.kappa(k.x, k.y))
+    # exp_x goes through x (+) (a point as deep as x): its rounding grows like kappa(x)
+    kxy = r.kappa(k.x, k.y)
+    r.points("exp_x(log_x(y)) = y", back, k.y, kxy, kxy)
     e = m.expmap(k.x, k.u)
     r.finite("exp_x(u) finite", e)
     r.on_model("exp_x(u) on the manifold", e)
-    r.tangents("log_x(exp_x(u)) = u", k.x, m.logmap(k.x, e), k.u, r.kappa(k.x, e))
+    kxe = r.kappa(k.x, e)  # e = exp_x(u) was rounded to the dtype on the way
+    r.tangents("log_x(exp_x(u)) = u", k.x, m.logmap(k.x, e), k.u, kxe, kxe)
     r.points("exp_x(0) = x", m.expmap(k.x, torch.zeros_like(k.u)), k.x, r.kappa(k.x))
     r.tangents("log_x(x) = 0", k.x, m.logmap(k.x, k.x), torch.zeros_like(k.u), r.kappa(k.x))
 
@@ -173,7 +191,7 @@ def origin_maps(m, k: Case, r: Record) -> None:
     r.on_model("expmap0(u) on the manifold", e0)
     r.points("expmap0(u) = exp_o(u)", e0, m.expmap(o, k.u0), r.kappa(e0))
     r.tangents("logmap0(y) = log_o(y)", o, m.logmap0(k.y), m.logmap(o, k.y), r.kappa(k.y))
-    r.tangents("logmap0(expmap0(u)) = u", o, m.logmap0(e0), k.u0, r.kappa(e0))
+    r.tangents("logmap0(expmap0(u)) = u", o, m.logmap0(e0), k.u0, r.kappa(e0), r.kappa(e0))
     r.points("expmap0(logmap0(y)) = y", m.expmap0(m.logmap0(k.y)), k.y, r.kappa(k.y))
 
 
@@ -183,9 +201,8 @@ def dist_maps(m, k: Case, r: Record) -> None:
     length = r.spec.tangent_norm(m, k.x, m.logmap(k.x, k.y))
     r.scalars("|log_x(y)|_x = d(x, y)", length, d, r.kappa(k.x, k.y))
     e = m.expmap(k.x, k.u)
-    r.scalars(
-        "d(x, exp_x(u)) = |u|_x", m.dist(k.x, e), r.spec.tangent_norm(m, k.x, k.u), r.kappa(k.x, e)
-    )
+    kxe = r.kappa(k.x, e)  # e was rounded on the way
+    r.scalars("d(x, exp_x(u)) = |u|_x", m.dist(k.x, e), r.spec.tangent_norm(m, k.x, k.u), kxe, kxe)
 
 
 def dist_axioms(m, k: Case, r: Record) -> None:
@@ -210,7 +227,7 @@ def triangle(m, k: Case, r: Record) -> None:
     r.add(
         "d(x, z) <= d(x, y) + d(y, z)",
         excess.nan_to_num(nan=float("inf")),
-        r.tol.allowed(r.R, size, r.kappa(k.x, k.y, k.z)),
+        r.tol.allowed(r.R, size, r.kappa(k.x, k.y, k.z), 1.0),
     )
 
 
@@ -221,7 +238,8 @@ def isometry(m, k: Case, r: Record) -> None:
         gx, gy = g(k.x), g(k.y)
         kap = r.kappa(k.x, k.y, gx, gy)
         r.on_model(f"{g!r} maps points onto the manifold", gx)
-        r.scalars(f"d(gx, gy) = d(x, y) for g = {g!r}", m.dist(gx, gy), d, kap)
+        # gx, gy were rounded by the kit
+        r.scalars(f"d(gx, gy) = d(x, y) for g = {g!r}", m.dist(gx, gy), d, kap, kap)
 
 
 def transport(m, k: Case, r: Record) -> None:
@@ -270,16 +288,19 @@ def midpoint(m, k: Case, r: Record) -> None:
     two = m.einstein_midpoint(torch.stack([k.x, k.y], dim=-2))
     d = m.dist(k.x, k.y)
     kap2 = r.kappa(k.x, k.y, two)
-    r.scalars("two points: d(x, mid) = d(x, y) / 2", m.dist(k.x, two), d / 2, kap2)
-    r.scalars("two points: d(y, mid) = d(x, y) / 2", m.dist(k.y, two), d / 2, kap2)
+    r.scalars("two points: d(x, mid) = d(x, y) / 2", m.dist(k.x, two), d / 2, kap2, kap2)
+    r.scalars("two points: d(y, mid) = d(x, y) / 2", m.dist(k.y, two), d / 2, kap2, kap2)
     for g in k.isometries:
         gX = g(X)
         gm = g(mid)
+        # gX and g(mid) were rounded by the kit
+        kg = torch.maximum(kap, r.kappa(gX[..., 0, :], gX[..., 1, :], gX[..., 2, :], gm, mid))
         r.points(
             f"midpoint(gX) = g(midpoint(X)) for g = {g!r}",
             m.einstein_midpoint(gX, k.w),
             gm,
-            torch.maximum(kap, r.kappa(gX[..., 0, :], gX[..., 1, :], gX[..., 2, :], gm, mid)),
+            kg,
+            kg,
         )
 
 

@@ -24,9 +24,11 @@ from torch import Tensor
 __all__ = [
     "Isometry",
     "as_isometry",
+    "boost_from_origin",
     "euclidean_translation",
     "lorentz_boost",
     "lorentz_rotation",
+    "mobius_add64",
     "mobius_translation",
     "orthogonal",
     "random_orthogonal",
@@ -94,6 +96,16 @@ def orthogonal(Q: Tensor, *, offset: int = 0) -> Isometry:
     return Isometry("orthogonal", fn, f"orthogonal map of R^{Q.shape[0]}")
 
 
+def mobius_add64(a: Tensor, x: Tensor, c: float) -> Tensor:
+    """``a (+)_c x`` in float64 (``a`` and ``x`` broadcast), the kit's own Möbius addition."""
+    ax = (x * a).sum(-1, keepdim=True)
+    x2 = (x * x).sum(-1, keepdim=True)
+    a2 = (a * a).sum(-1, keepdim=True)
+    num = (1 + 2 * c * ax + c * x2) * a + (1 - c * a2) * x
+    den = 1 + 2 * c * ax + c * c * a2 * x2
+    return num / den
+
+
 def mobius_translation(a: Tensor, c: float) -> Isometry:
     """``x -> a (+)_c x``, the Möbius translation of the ball of curvature ``-c`` by ``a``.
 
@@ -103,13 +115,7 @@ def mobius_translation(a: Tensor, c: float) -> Isometry:
     a = a.detach().to(torch.float64)
 
     def fn(x: Tensor) -> Tensor:
-        b = a.to(x.device)
-        ax = (x * b).sum(-1, keepdim=True)
-        x2 = (x * x).sum(-1, keepdim=True)
-        a2 = (b * b).sum()
-        num = (1 + 2 * c * ax + c * x2) * b + (1 - c * a2) * x
-        den = 1 + 2 * c * ax + c * c * a2 * x2
-        return num / den
+        return mobius_add64(a.to(x.device), x, c)
 
     return Isometry(
         "translation",
@@ -147,6 +153,18 @@ def lorentz_boost(direction: Tensor, rapidity: float) -> Isometry:
         return torch.cat([ch * x0 + sh * p, xs + (sh * x0 + (ch - 1) * p) * nn_], dim=-1)
 
     return Isometry("boost", fn, f"Lorentz boost of rapidity {rapidity:.3g}")
+
+
+def boost_from_origin(X: Tensor, v: Tensor) -> Tensor:
+    """The boost of the unit hyperboloid taking the origin ``(1, 0, ...)`` to ``X``, on ``v``.
+
+    ``X, v: (..., D+1)`` float64, time first: ``B_X v = (X0 v0 + <X_s, v_s>,
+    X_s v0 + v_s + <X_s, v_s> / (1 + X0) X_s)``.
+    """
+    X0, Xs = X[..., :1], X[..., 1:]
+    v0, vs = v[..., :1], v[..., 1:]
+    p = (Xs * vs).sum(-1, keepdim=True)
+    return torch.cat([X0 * v0 + p, Xs * v0 + vs + p / (1 + X0) * Xs], dim=-1)
 
 
 def lorentz_rotation(Q: Tensor) -> Isometry:

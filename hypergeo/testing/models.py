@@ -25,9 +25,11 @@ from torch import Tensor
 
 from .isometries import (
     Isometry,
+    boost_from_origin,
     euclidean_translation,
     lorentz_boost,
     lorentz_rotation,
+    mobius_add64,
     mobius_translation,
     orthogonal,
     random_orthogonal,
@@ -176,6 +178,14 @@ class ModelSpec:
         """A few random isometries of the ``dim``-dimensional model."""
         return []
 
+    def from_origin(self, manifold: object, x: Tensor, w: Tensor) -> Tensor | None:
+        """An isometry taking the origin to ``x``, applied to ``w`` (``(m, A)`` float64).
+
+        The kit draws close pairs with it: ``y = T_x(w)`` for ``w`` near the origin lies as
+        near ``x`` as ``w`` to the origin. ``None`` (the default) draws no close pairs.
+        """
+        return None
+
 
 # --------------------------------------------------------------------------------------------
 # Poincaré ball
@@ -249,6 +259,9 @@ class PoincareBallModel(ModelSpec):
         eps = torch.finfo(x.dtype).eps if x.is_floating_point() else 2**-52
         return 1.0 / ((1 - sx).clamp_min(eps / 2) * (1 + sx))
 
+    def from_origin(self, manifold, x, w):  # type: ignore[override]
+        return mobius_add64(x.to(_F64), w.to(_F64), curvature_of(manifold))
+
     def isometries(self, manifold, dim, generator):  # type: ignore[override]
         c = curvature_of(manifold)
         out = []
@@ -304,6 +317,9 @@ class EuclideanModel(ModelSpec):
 
     def conditioning(self, manifold, x):  # type: ignore[override]
         return torch.linalg.vector_norm(x.to(_F64), dim=-1).clamp_min(1.0)
+
+    def from_origin(self, manifold, x, w):  # type: ignore[override]
+        return x.to(_F64) + w.to(_F64)
 
     def isometries(self, manifold, dim, generator):  # type: ignore[override]
         return [
@@ -419,6 +435,10 @@ class HyperboloidModel(ModelSpec):
     def conditioning(self, manifold, x):  # type: ignore[override]
         s = math.sqrt(curvature_of(manifold))
         return (s * x[..., 0].to(_F64).abs()).clamp_min(1.0) ** 2
+
+    def from_origin(self, manifold, x, w):  # type: ignore[override]
+        s = math.sqrt(curvature_of(manifold))
+        return boost_from_origin(s * x.to(_F64), s * w.to(_F64)) / s
 
     def isometries(self, manifold, dim, generator):  # type: ignore[override]
         out = []

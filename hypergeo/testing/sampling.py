@@ -1,6 +1,7 @@
 """Examples as primitive random numbers (:class:`Latent`) and their points (:class:`Case`).
 
-One example row holds three points ``x, y, z``, two tangent vectors ``u, v`` at ``x``,
+One example row holds three points ``x, y, z`` (``y`` drawn close to ``x`` in a third of
+the rows, for the cancellations of close pairs), two tangent vectors ``u, v`` at ``x``,
 three midpoint weights, one ambient vector ``p`` (for ``project``) and one Euclidean
 gradient ``g``. Every number is drawn in float64 from a ``torch.Generator`` (seeded runs) or
 by hypothesis (:mod:`hypergeo.testing.strategies`); the model spec turns them into points,
@@ -35,7 +36,9 @@ class Latent:
     ``direction (n, 3, A)`` in ``[-1, 1]``; ``tregime``, ``tlen (n, 2)`` and
     ``tdirection (n, 2, A)`` the same for the tangent vectors; ``weights (n, 3)`` in
     ``[0, 1]`` (used as ``0.1 + 0.9 w``); ``amb_t (n,)`` and ``amb_dir (n, A)`` the ambient
-    vector; ``iso_seed`` the seed of the random isometries.
+    vector; ``close (n,)`` 1 where ``y`` is drawn near ``x`` (its own numbers then place it
+    at the distance of an ``origin``-regime point from the origin); ``iso_seed`` the seed of
+    the random isometries.
     """
 
     dim: int
@@ -48,6 +51,7 @@ class Latent:
     weights: Tensor
     amb_t: Tensor
     amb_dir: Tensor
+    close: Tensor
     iso_seed: int = 0
 
     @property
@@ -67,6 +71,7 @@ class Latent:
             weights=self.weights[index],
             amb_t=self.amb_t[index],
             amb_dir=self.amb_dir[index],
+            close=self.close[index],
         )
 
 
@@ -96,6 +101,7 @@ def draw_latent(
         weights=u(n, N_POINTS),
         amb_t=u(n),
         amb_dir=2 * u(n, A) - 1,
+        close=(u(n) < 1 / 3).to(torch.int64),
         iso_seed=int(torch.randint(2**31 - 1, (), generator=generator)),
     )
 
@@ -180,6 +186,18 @@ def materialise(
         dtype,
     ).reshape(n, N_POINTS, -1)
     x, y, z = pts.unbind(1)
+    near = latent.close.bool()
+    if bool(near.any()) and "origin" in spec.regimes:
+        w = spec.points(
+            manifold,
+            torch.full((n,), spec.regimes.index("origin")),
+            latent.t[:, 1],
+            latent.direction[:, 1],
+            _F64,
+        )
+        moved = spec.from_origin(manifold, x.to(_F64), w)
+        if moved is not None:
+            y = torch.where(near.unsqueeze(-1), moved.to(dtype), y)
     lengths = tangent_lengths(latent, max_len)
     o = spec.origin(manifold, dim, dtype)
     u = spec.tangents(manifold, x, lengths[:, 0], latent.tdirection[:, 0])
@@ -212,5 +230,12 @@ def materialise(
         p=p.to(dev),
         g=g.to(dev),
         isometry_source=isometry_source,
-        regimes=[tuple(spec.regimes[int(i)] for i in row) for row in latent.regime],
+        regimes=[
+            (
+                spec.regimes[int(r[0])],
+                "near x" if int(cl) else spec.regimes[int(r[1])],
+                spec.regimes[int(r[2])],
+            )
+            for r, cl in zip(latent.regime, latent.close, strict=True)
+        ],
     )

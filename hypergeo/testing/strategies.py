@@ -246,5 +246,6 @@ def latents(
         weights=torch.tensor([w], dtype=_F64),
         amb_t=torch.tensor([draw(_unit_floats())], dtype=_F64),
         amb_dir=torch.tensor([draw(_coords(A))], dtype=_F64),
+        close=torch.tensor([draw(st.sampled_from((0, 1)))], dtype=torch.int64),
         iso_seed=draw(st.integers(0, 2**16)),
     )

@@ -1,8 +1,9 @@
-"""Tolerances per dtype for the identity checkers, in units of the dtype's rounding error.
+r"""Tolerances per dtype for the identity checkers, in units of the dtype's rounding error.
 
 An identity ``lhs = rhs`` holds for a row when
 
-    err <= kappa * (atol * R + rtol * |rhs|)
+.. math::
+    \operatorname{err} \le \kappa \, (\mathrm{atol} \cdot R + \mathrm{rtol} \cdot |\mathrm{rhs}|)
 
 with ``R`` the model's length unit (the radius ``1/sqrt(c)`` of the ball, ``1`` for flat
 space), ``|rhs|`` the size of the expected value and ``kappa >= 1`` the conditioning of the
@@ -61,9 +62,17 @@ class Tolerance:
     rtol: float
     atol: float
 
-    def allowed(self, scale: float | Tensor, size: Tensor, kappa: Tensor | float = 1.0) -> Tensor:
-        """``kappa * (atol * scale + rtol * size)``, per row."""
-        return kappa * (self.atol * scale + self.rtol * size)
+    def allowed(
+        self,
+        scale: float | Tensor,
+        size: Tensor,
+        kappa: Tensor | float = 1.0,
+        kappa_abs: Tensor | float | None = None,
+    ) -> Tensor:
+        """``kappa_abs * atol * scale + kappa * rtol * size`` per row (``kappa_abs = kappa``
+        unless given)."""
+        ka = kappa if kappa_abs is None else kappa_abs
+        return ka * self.atol * scale + kappa * self.rtol * size
 
     def scaled(self, factor: float) -> Tolerance:
         """The same tolerance times ``factor`` (looser for ``factor > 1``)."""
