@@ -218,8 +218,31 @@ def _bulk(latent: Latent, spec: ModelSpec) -> Iterable[Latent]:
     yield replace(latent, amb_dir=torch.ones_like(latent.amb_dir))
 
 
+def _simplest(latent: Latent, spec: ModelSpec) -> Latent:
+    """The simplest example of the smallest dimension: every number 0 or 1."""
+    a = spec.ambient_dim(spec.min_dim)
+    e1 = torch.zeros(*latent.direction.shape[:-1], a, dtype=latent.direction.dtype)
+    e1[..., 0] = 1.0
+    return replace(
+        latent,
+        dim=spec.min_dim,
+        regime=torch.zeros_like(latent.regime),
+        tregime=torch.zeros_like(latent.tregime),
+        close=torch.zeros_like(latent.close),
+        t=torch.zeros_like(latent.t),
+        tlen=torch.ones_like(latent.tlen),
+        weights=torch.zeros_like(latent.weights),
+        amb_t=torch.zeros_like(latent.amb_t),
+        direction=e1,
+        tdirection=torch.ones(*latent.tdirection.shape[:-1], a, dtype=latent.tdirection.dtype),
+        amb_dir=torch.ones(*latent.amb_dir.shape[:-1], a, dtype=latent.amb_dir.dtype),
+        iso_seed=0,
+    )
+
+
 def _candidates(latent: Latent, spec: ModelSpec) -> Iterable[Latent]:
     """Simpler variants of a one-row latent, most aggressive first."""
+    yield _simplest(latent, spec)
     # fewer dimensions: keep the leading coordinates
     for d in range(spec.min_dim, latent.dim):
         a = spec.ambient_dim(d)
@@ -262,25 +285,69 @@ def _candidates(latent: Latent, spec: ModelSpec) -> Iterable[Latent]:
                 yield replace(latent, **{field_name: new.reshape(value.shape)})
 
 
+_LATENT_FIELDS = (
+    "regime",
+    "t",
+    "direction",
+    "tregime",
+    "tlen",
+    "tdirection",
+    "weights",
+    "amb_t",
+    "amb_dir",
+    "close",
+)
+
+
+def _cat(latents: list[Latent]) -> Latent:
+    """One latent holding the rows of several of the same dimension and isometry seed."""
+    first = latents[0]
+    return replace(
+        first, **{f: torch.cat([getattr(lt, f) for lt in latents]) for f in _LATENT_FIELDS}
+    )
+
+
 def _shrink(setup: _Setup, name: str, latent: Latent, budget: int) -> Latent:
-    """Greedy passes over the candidates; keep every simpler variant that still fails."""
+    """Greedy: evaluate every simpler variant at once (one batch per dimension and isometry
+    seed), move to the simplest that still fails, repeat until none does or out of budget."""
     best, best_c = latent, _complexity(latent)
-    calls = 0
-    improved = True
-    while improved and calls < budget:
-        improved = False
-        for cand in _candidates(best, setup.spec):
-            cc = _complexity(cand)
-            if cc >= best_c:
-                continue
-            calls += 1
-            if calls > budget:
-                break
-            if _fails(setup, name, cand):
-                best, best_c, improved = cand, cc, True
-                if cand.dim != latent.dim:
-                    break  # the candidate list depends on the dimension: start over
+    for _ in range(budget):
+        cands = [c for c in _candidates(best, setup.spec) if _complexity(c) < best_c]
+        if not cands:
+            break
+        groups: dict[tuple[int, int], list[Latent]] = {}
+        for c in cands:
+            groups.setdefault((c.dim, c.iso_seed), []).append(c)
+        failing = []
+        for group in groups.values():
+            rows = _row_failures(setup, name, _cat(group))
+            failing += [c for c, bad in zip(group, rows.tolist(), strict=True) if bad]
+        if not failing:
+            break
+        step = min(failing, key=_complexity)
+        merged = _merge(best, [c for c in failing if c.dim == best.dim])
+        if (
+            merged is not None
+            and _complexity(merged) < _complexity(step)
+            and _fails(setup, name, merged)
+        ):
+            step = merged  # every simplification that failed alone, at once
+        best, best_c = step, _complexity(step)
     return best
+
+
+def _merge(base: Latent, variants: list[Latent]) -> Latent | None:
+    """``base`` with the changed numbers of all ``variants`` (same dimension) applied."""
+    if len(variants) < 2:
+        return None
+    fields = {}
+    for f in _LATENT_FIELDS:
+        value = getattr(base, f).clone()
+        for v in variants:
+            other = getattr(v, f)
+            value = torch.where(other != getattr(base, f), other, value)
+        fields[f] = value
+    return replace(base, **fields)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -332,7 +399,7 @@ def check_manifold(
     regimes: Sequence[str] | None = None,
     tol: Tolerance | None = None,
     max_tangent: float = 4.0,
-    shrink_budget: int = 300,
+    shrink_budget: int = 40,
     raise_on_failure: bool = True,
 ) -> CheckReport:
     """Check that ``manifold`` satisfies the identities of its model; report the smallest failures.
@@ -367,7 +434,8 @@ def check_manifold(
         regimes: point regimes to draw from (default all of the model's).
         tol: tolerance (default :func:`tolerance` of ``dtype``).
         max_tangent: largest Riemannian length of tangent vectors, in units of ``R``.
-        shrink_budget: evaluations spent shrinking each failure (seeded engine).
+        shrink_budget: rounds of shrinking per failure (seeded engine); each round evaluates
+            every simpler variant of the current example in one batch.
         raise_on_failure: raise :class:`CheckError` (an ``AssertionError``) if any identity
             fails; else return the report.
 
