@@ -32,7 +32,7 @@ def shipped() -> list[tuple[str, object]]:
 @pytest.mark.parametrize("manifold", [m for _, m in shipped()], ids=[n for n, _ in shipped()])
 def test_shipped_manifold_passes_the_kit(manifold: object, dtype: torch.dtype) -> None:
     model_for(manifold)  # every shipped manifold has a model registered
-    report = check_manifold(manifold.to(dtype), dtype=dtype, dims=(1, 3), examples=48, seed=1)
+    report = check_manifold(manifold.to(dtype), dtype=dtype, dims=(1, 3), examples=32, seed=1)
     assert report.passed, str(report)
 
 

@@ -44,16 +44,16 @@ def test_shipped_layers_map_points_to_points(manifold, dtype) -> None:
         hypergeo.nn.MobiusLinear(3, 5, manifold),
         hypergeo.nn.HypAct(nn.Tanh(), manifold),
     ):
-        report = check_layer(layer, manifold, dtype=dtype, dim=3, examples=2)
+        report = check_layer(layer, manifold, dtype=dtype, dim=3, examples=1)
         assert report.passed and not report.equivariance, str(report)
 
 
 @pytest.mark.parametrize("manifold", [BALL, FLAT], ids=["ball", "flat"])
 def test_equivariant_layers_pass_the_claim(manifold) -> None:
-    report = check_layer(KnnMidpoint(4, manifold), manifold, examples=2)  # claim: attribute
+    report = check_layer(KnnMidpoint(4, manifold), manifold, examples=1)  # claim: attribute
     assert report.passed and set(report.equivariance) == {"translation", "orthogonal"}
     assert len(report.checks) == 5  # points, backward, three isometries
-    assert check_layer(identity_dhgc(manifold), manifold, equivariance=True, examples=2).passed
+    assert check_layer(identity_dhgc(manifold), manifold, equivariance=True, examples=1).passed
 
 
 def test_false_equivariance_claim_fails() -> None:

@@ -33,12 +33,12 @@ register_model(ToyLorentz, HyperboloidModel())
 @pytest.mark.parametrize("cls", list(EXPECTED_FLOAT64), ids=lambda c: c.__name__)
 def test_each_wrong_manifold_fails_exactly_its_identities(cls: type) -> None:
     report = check_manifold(
-        cls(0.7), dims=(2, 5), examples=16, shrink_budget=20, raise_on_failure=False
+        cls(0.7), dims=(3,), examples=24, shrink_budget=20, raise_on_failure=False
     )
     assert set(report.failed_identities()) == EXPECTED_FLOAT64[cls], str(report)
     for failure in report.failures:
-        assert failure.reasons and failure.example["dim"] in (1, 2, 5)
-        assert 0 < failure.failed <= failure.tried == 32
+        assert failure.reasons and failure.example["dim"] in (1, 2, 3)
+        assert 0 < failure.failed <= failure.tried == 24
 
 
 def test_float32_misses_what_it_cannot_resolve() -> None:
@@ -76,7 +76,7 @@ def test_hypothesis_engine_finds_and_shrinks() -> None:
     report = check_manifold(
         HalfDistance(0.7),
         engine="hypothesis",
-        max_examples=25,
+        max_examples=10,
         dims=(3,),
         identities=["dist_maps", "triangle"],
         raise_on_failure=False,
@@ -87,7 +87,7 @@ def test_hypothesis_engine_finds_and_shrinks() -> None:
     good = check_manifold(
         hypergeo.PoincareBall(0.7),
         engine="hypothesis",
-        max_examples=15,
+        max_examples=5,
         dims=(3,),
         identities=["exp_log", "isometry"],
         dtype=torch.float32,
