@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from ..manifolds.validation import trusted
 from .models import ModelSpec
 from .sampling import Case
 from .tolerance import Tolerance
@@ -238,8 +239,11 @@ def isometry(m, k: Case, r: Record) -> None:
         gx, gy = g(k.x), g(k.y)
         kap = r.kappa(k.x, k.y, gx, gy)
         r.on_model(f"{g!r} maps points onto the manifold", gx)
-        # gx, gy were rounded by the kit
-        r.scalars(f"d(gx, gy) = d(x, y) for g = {g!r}", m.dist(gx, gy), d, kap, kap)
+        # gx, gy were rounded by the kit; a map off the manifold is reported above, so the
+        # manifold's own value checks (which would refuse gx) do not replace that report
+        with trusted():
+            dg = m.dist(gx, gy)
+        r.scalars(f"d(gx, gy) = d(x, y) for g = {g!r}", dg, d, kap, kap)
 
 
 def transport(m, k: Case, r: Record) -> None:
