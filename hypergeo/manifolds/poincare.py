@@ -37,6 +37,7 @@ from . import validation as V
 __all__ = [
     "cdist",
     "dist",
+    "dist2plane",
     "egrad2rgrad",
     "einstein_midpoint",
     "expmap",
@@ -47,6 +48,7 @@ __all__ = [
     "lambda_x",
     "logmap",
     "logmap0",
+    "mlr_logits",
     "mobius_add",
     "mobius_matvec",
     "mobius_scalar_mul",
@@ -787,3 +789,118 @@ def cdist(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
     cc = _c(c, x)
     _on_ball(c, (x, "x"), (y, "y"))
     return _cdist(x, y, cc)
+
+
+# --------------------------------------------------------------------------------------------
+# gyroplanes and hyperbolic multinomial logistic regression (Ganea et al. 2018)
+# --------------------------------------------------------------------------------------------
+
+
+def _plane_numerator(
+    diff_dot_a: Tensor, diff_sq: Tensor, p_dot_a: Tensor, Lp: Tensor, c: Tensor
+) -> Tensor:
+    """``<-p (+) x, a_hat> den = L_p <x - p, a_hat> - c|x - p|^2 <p, a_hat>`` (no cancellation).
+
+    With ``z = x - p`` the Möbius sum is ``-p (+) x = (L_p z - c|z|^2 p) / den`` and
+    ``1 - c|-p (+) x|^2 = L_p L_x / den`` (``den = L_p L_x + c|z|^2``), so ``den`` cancels from
+    the gyroplane distance and only these two products remain.
+    """
+    return Lp * diff_dot_a - c * diff_sq * p_dot_a
+
+
+def _dist2plane(x: Tensor, p: Tensor, a: Tensor, c: Tensor, signed: bool, keepdim: bool) -> Tensor:
+    sqrt_c = c.sqrt()
+    a_hat = a / _norm(a)
+    z = x - p
+    Lp, Lx = _conformal(p, sqrt_c), _conformal(x, sqrt_c)
+    num = _plane_numerator(_dot(z, a_hat), _sq(z), _dot(p, a_hat), Lp, c)
+    d = torch.asinh(2 * sqrt_c * num / (Lp * Lx)) / sqrt_c
+    d = d if signed else d.abs()
+    return d if keepdim else d.squeeze(-1)
+
+
+def _mlr_logits(x: Tensor, p: Tensor, a: Tensor, c: Tensor) -> Tensor:
+    # x: (..., D), p, a: (K, D) -> (..., K); c a 0-d tensor. zeta_k = 2|a_k|/s asinh(arg_k),
+    # arg_k = 2 s (L_p <x - p, a_hat> - c|x - p|^2 <p, a_hat>) / (L_p L_x): two matrix
+    # products against the K planes, |x - p| from the pairwise kernel of cdist (close pairs
+    # recomputed from direct differences), the conformal terms in the factored form.
+    sqrt_c = c.sqrt()
+    a_norm = _norm(a)  # (K, 1)
+    a_hat = a / a_norm
+    lead, D = x.shape[:-1], x.shape[-1]
+    xf = x.reshape(-1, D)
+    with _full_precision_matmul():
+        xa = torch.nn.functional.linear(xf, a_hat)  # (P, K)
+    pa = _dot(p, a_hat).squeeze(-1)  # (K,)
+    diff = _pairwise_diff_norm(xf, p)  # (P, K)
+    Lp = _conformal(p, sqrt_c).squeeze(-1)  # (K,)
+    Lx = _conformal(xf, sqrt_c)  # (P, 1)
+    num = _plane_numerator(xa - pa, diff * diff, pa, Lp, c)
+    logits = (2.0 / sqrt_c) * a_norm.squeeze(-1) * torch.asinh(2 * sqrt_c * num / (Lp * Lx))
+    return logits.reshape(*lead, p.shape[0])
+
+
+def dist2plane(
+    x: Tensor, p: Tensor, a: Tensor, *, c: Curvature, signed: bool = False, keepdim: bool = False
+) -> Tensor:
+    r"""Distance to the gyroplane ``H_{p,a} = {y : <-p (+) y, a> = 0}``: ``d = (1/s) asinh(2s|<-p (+) x, a>| / ((1 - c|-p (+) x|^2)|a|))``.
+
+    ``x, p, a: (..., D)`` (broadcast) ``-> (...)`` (``(..., 1)`` with ``keepdim``); ``p`` a
+    point of the ball of curvature ``-c`` on the plane, ``a`` its normal (a non-zero tangent
+    vector at ``p``; only its direction matters). ``signed=True`` keeps the sign of
+    ``<-p (+) x, a>`` (positive on the side ``a`` points to). Ganea et al., *Hyperbolic Neural
+    Networks* (NeurIPS 2018), Thm. 5. Evaluated as
+    ``(1/s) asinh(2s (L_p <x - p, a_hat> - c|x - p|^2 <p, a_hat>) / (L_p L_x))`` (the Möbius
+    denominator cancels), so it has no cancellation near the boundary and needs no clamp of
+    ``1 - c|-p (+) x|^2``; ``c -> 0`` gives the Euclidean ``<x - p, a_hat>`` times 2.
+    """  # noqa: E501
+    _check_pair(x, p, "x", "p")
+    _check_pair(x, a, "x", "a")
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"), (p, "p"))
+    _finite((a, "a"))
+    if V.active() and a.numel() and not bool((torch.linalg.vector_norm(a, dim=-1) > 0).all()):
+        raise ValueError(
+            f"a must be non-zero normals (a plane needs a direction), got a zero vector in a "
+            f"tensor of shape {tuple(a.shape)}"
+        )
+    return _dist2plane(x, p, a, cc, signed, keepdim)
+
+
+def _check_planes(x: Tensor, p: Tensor, a: Tensor, pn: str = "p", an: str = "a") -> None:
+    _check_point(x, "x")
+    D = x.shape[-1]
+    for t, n in ((p, pn), (a, an)):
+        if not isinstance(t, Tensor) or t.dim() != 2 or t.shape[-1] != D:
+            got = tuple(t.shape) if isinstance(t, Tensor) else type(t).__name__
+            raise ValueError(
+                f"{n} must have shape (K, {D}) (one row per class) for x of shape "
+                f"{tuple(x.shape)}, got {got}"
+            )
+    if p.shape != a.shape:
+        raise ValueError(
+            f"{pn} and {an} must have the same shape (K, D), got {pn} {tuple(p.shape)} and "
+            f"{an} {tuple(a.shape)}"
+        )
+
+
+def mlr_logits(x: Tensor, p: Tensor, a: Tensor, *, c: Curvature) -> Tensor:
+    r"""Hyperbolic multinomial logistic regression logits ``zeta_k(x) = (lambda_{p_k} |a_k| / s) asinh(2s <-p_k (+) x, a_k> / ((1 - c|-p_k (+) x|^2)|a_k|))``.
+
+    ``x: (..., D)`` points of the ball of curvature ``-c``; ``p: (K, D)`` a point on each
+    class's gyroplane (the offsets); ``a: (K, D)`` the normals as tangent vectors at the
+    origin, transported to ``p_k`` (``a_k = (lambda_0 / lambda_{p_k}) a'_k``), as in Ganea et
+    al., *Hyperbolic Neural Networks* (NeurIPS 2018), Sec. 3.1, so that
+    ``lambda_{p_k}|a_k| = 2|a'_k|``: ``zeta_k(x) = 2|a'_k| d_signed(x, H_{p_k, a'_k})``, the
+    signed distance to the plane scaled by the normal's length. Returns ``(..., K)``.
+    ``c`` must be a scalar. ``c -> 0`` gives ``4 <x - p_k, a'_k>`` (Ganea's limit, the flat
+    affine layer times ``lambda_0^2 = 4``). Evaluated as in :func:`dist2plane` with two matrix
+    products against the ``K`` planes; memory ``(..., K)``.
+    """  # noqa: E501
+    _check_planes(x, p, a)
+    cc = _c(c, x)
+    if cc.numel() != 1:
+        raise ValueError(f"c must be a scalar for mlr_logits, got shape {tuple(cc.shape)}")
+    _on_ball(c, (x, "x"), (p, "p"))
+    _finite((a, "a"))
+    return _mlr_logits(x, p, a, cc.reshape(()))

@@ -3,7 +3,8 @@
 :class:`MobiusLinear` and :class:`HypAct` are the HNN building blocks; :class:`DHGC` and
 :class:`IHGC` are DHANet's two graph convolutions (ICCV 2023); :func:`einstein_midpoint` and
 :func:`neighbour_midpoint` aggregate points and k-neighbourhoods; :class:`ExpMap0` /
-:class:`LogMap0` move features on and off the manifold (with optional clipping).
+:class:`LogMap0` move features on and off the manifold (with optional clipping);
+:class:`PoincareMLR` is the hyperbolic multinomial logistic regression classifier.
 """
 
 from .activation import HypAct
@@ -13,6 +14,7 @@ from .dhgc import DHGC
 from .ihgc import IHGC
 from .linear import MobiusLinear
 from .mesh import faces_to_neighbours
+from .mlr import PoincareMLR
 from .projection import ExpMap0, LogMap0, clip_features
 
 __all__ = [
@@ -22,6 +24,7 @@ __all__ = [
     "HypAct",
     "LogMap0",
     "MobiusLinear",
+    "PoincareMLR",
     "beta_concat",
     "beta_concat_scales",
     "clip_features",
