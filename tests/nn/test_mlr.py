@@ -331,3 +331,13 @@ def test_repr_and_state_dict_round_trip() -> None:
     other.load_state_dict(mlr.state_dict())
     x = ball.expmap0(torch.randn(3, 4))
     torch.testing.assert_close(other(x), mlr(x))
+
+
+def test_doctest() -> None:
+    import doctest
+
+    from hypergeo.nn import mlr
+
+    torch.manual_seed(0)
+    result = doctest.testmod(mlr, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0
