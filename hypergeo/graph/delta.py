@@ -214,8 +214,8 @@ def gromov_delta(
       curvature ``-c``, or ``Euclidean()``).
 
     With ``N <= max_exact`` the value is exact (``O(N^4)``: 0.3 s at ``N = 128`` on one CPU
-    core). Otherwise ``num_samples`` uniform quadruples (``torch.Generator`` seeded by
-    ``seed``) give a lower bound: from all ``N`` points of ``dist``, and from a pool of
+    core); so is a connected graph with ``N - 1`` edges (a tree: ``delta = 0``). Otherwise
+    ``num_samples`` uniform quadruples (``torch.Generator`` seeded by ``seed``) give a lower bound: from all ``N`` points of ``dist``, and from a pool of
     ``pool_size`` points for a graph or a point set (only the pool's distances are computed:
     BFS from the pool, ``O(pool E)``; ``cdist`` of the pool). ``result.exact`` says which.
 
@@ -260,6 +260,8 @@ def gromov_delta(
                 f"{unreached} of {n} nodes unreachable from node {first}; pass its largest "
                 "connected component"
             )
+        if n > max_exact and _is_tree(e, n):  # connected with N - 1 edges: delta = 0 exactly
+            return _result(0.0, float(rows.amax()) if rows.numel() else 0.0, True, n)
         return _from_rows(rows, pool, n, max_exact, num_samples, gen)
     if manifold is None or not isinstance(manifold, Manifold):
         raise ValueError(f"x needs manifold= (a hypergeo Manifold), got {type(manifold).__name__}")
@@ -280,6 +282,13 @@ def gromov_delta(
             [manifold.cdist(xd[pool[i : i + 256]], xd) for i in range(0, len(pool), 256)]
         )
     return _from_rows(rows, pool, n, max_exact, num_samples, gen)
+
+
+def _is_tree(e: Tensor, n: int) -> bool:
+    """Whether a connected graph has exactly ``n - 1`` distinct undirected edges."""
+    e = e[:, e[0] != e[1]]
+    key = torch.minimum(e[0], e[1]) * n + torch.maximum(e[0], e[1])
+    return int(torch.unique(key).numel()) == n - 1
 
 
 def _pool(n: int, size: int, gen: torch.Generator, device: torch.device) -> Tensor:

@@ -83,15 +83,19 @@ def connected_random_graph(n: int, p: float, seed: int) -> torch.Tensor:
 def test_trees_are_zero_hyperbolic_exact_and_sampled(edges: torch.Tensor) -> None:
     r = gromov_delta(edge_index=edges)
     assert r.delta == 0.0 and r.relative == 0.0
-    assert r.exact == (r.num_points <= 128)
-    sampled = gromov_delta(edge_index=edges, max_exact=4, num_samples=20_000, pool_size=40)
+    assert r.exact
+    D = shortest_path_lengths(edges)  # as a distance matrix: no tree shortcut, sampled
+    sampled = gromov_delta(D, max_exact=4, num_samples=20_000)
     assert sampled.delta == 0.0 and not sampled.exact
 
 
 def test_large_tree_sampled_is_zero_and_the_diameter_is_found() -> None:
     edges = balanced_tree(4, 5)  # 1365 nodes, diameter 10
     r = gromov_delta(edge_index=edges, num_samples=50_000, pool_size=256, seed=3)
-    assert r == GromovDelta(0.0, 10.0, 0.0, False, 1365)
+    assert r == GromovDelta(0.0, 10.0, 0.0, True, 1365)  # N - 1 edges: a tree, exactly 0
+    with_loop = torch.cat([edges, torch.tensor([[5], [900]])], 1)  # one cycle: sampled
+    r = gromov_delta(edge_index=with_loop, num_samples=20_000, pool_size=256, seed=3)
+    assert not r.exact and 0 <= r.delta <= 3
 
 
 @pytest.mark.parametrize("m", [2, 3, 5, 8])

@@ -1,0 +1,1 @@
+"""Where hyperbolic geometry wins: tree embeddings and node classification on hierarchies."""
