@@ -215,9 +215,10 @@ def gromov_delta(
 
     With ``N <= max_exact`` the value is exact (``O(N^4)``: 0.3 s at ``N = 128`` on one CPU
     core); so is a connected graph with ``N - 1`` edges (a tree: ``delta = 0``). Otherwise
-    ``num_samples`` uniform quadruples (``torch.Generator`` seeded by ``seed``) give a lower bound: from all ``N`` points of ``dist``, and from a pool of
-    ``pool_size`` points for a graph or a point set (only the pool's distances are computed:
-    BFS from the pool, ``O(pool E)``; ``cdist`` of the pool). ``result.exact`` says which.
+    ``num_samples`` uniform quadruples (``torch.Generator`` seeded by ``seed``) give a lower
+    bound: from all ``N`` points of ``dist``, and from a pool of ``pool_size`` points for a
+    graph or a point set (only the pool's distances are computed: BFS from the pool,
+    ``O(pool E)``; ``cdist`` of the pool). ``result.exact`` says which.
 
     Returns:
         :class:`GromovDelta` ``(delta, diameter, relative, exact, num_points)``.
