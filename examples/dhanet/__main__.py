@@ -18,6 +18,7 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("quick", "examples.dhanet.quick", "generate a small set, train baseline and DHANet, compare"),
     ("demo", "examples.dhanet.demo", "reconstruct one image to .obj meshes and a PNG"),
     ("ablation", "examples.dhanet.ablation", "five variants x seeds on the synthetic set"),
+    ("visualize", "examples.dhanet.visualize", "mesh and image features in the disk / plane"),
 ]
 
 
