@@ -205,7 +205,7 @@ def test_initial_layer_is_linear_with_zero_bias_and_planes_through_the_origin() 
     assert float(mlr.normal.detach().abs().max()) <= bound
     # at p = 0 the logit is 2|a|/s asinh(2s<x, a_hat>/L_x): zero on the plane <x, a> = 0
     x = torch.zeros(1, 8)
-    assert float(mlr(x).abs().max()) == 0.0
+    assert float(mlr(x).detach().abs().max()) == 0.0
 
 
 def test_gradcheck_float64() -> None:
