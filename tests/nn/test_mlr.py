@@ -271,8 +271,8 @@ def test_trains_with_riemannian_adam_and_the_offsets_stay_on_the_ball() -> None:
         torch.nn.functional.cross_entropy(mlr(x), y).backward()
         opt.step()
     assert (mlr(x).argmax(-1) == y).float().mean() > 0.9
-    assert float(torch.linalg.vector_norm(mlr.offset, dim=-1).max()) < 1
-    assert float(torch.linalg.vector_norm(mlr.offset, dim=-1).max()) > 0  # they moved
+    assert float(torch.linalg.vector_norm(mlr.offset.detach(), dim=-1).max()) < 1
+    assert float(torch.linalg.vector_norm(mlr.offset.detach(), dim=-1).max()) > 0  # they moved
 
 
 # --- validation --------------------------------------------------------------------------------
