@@ -742,8 +742,12 @@ def _pairwise_diff_norm(x: Tensor, y: Tensor) -> Tensor:
     close pairs, the diagonal of ``x`` against itself) are recomputed from direct
     differences. So no entry has a relative error above ``sqrt(u) / 2`` (``1.2e-4`` in
     float32, ``5e-9`` in float64) even in the worst case, there is no cancellation, and the
-    gradient at coincident points is zero, not NaN.
+    gradient at coincident points is zero, not NaN. Inside ``torch.compile`` (no
+    data-dependent selection of the close pairs) every pair comes from direct differences:
+    exact, in ``O(N M D)`` memory.
     """
+    if not V.eager():
+        return _norm(x.unsqueeze(-2) - y.unsqueeze(-3)).squeeze(-1)
     centre = y.detach().mean(dim=-2, keepdim=True)
     xc, yc = x - centre, y - centre
     nx2, ny2 = _sq(xc), _sq(yc)
@@ -846,6 +850,7 @@ def _dist2plane(x: Tensor, p: Tensor, a: Tensor, c: Tensor, signed: bool, keepdi
     return d if keepdim else d.squeeze(-1)
 
 
+@float32_math
 def _mlr_logits(x: Tensor, p: Tensor, a: Tensor, c: Tensor) -> Tensor:
     # x: (..., D), p, a: (K, D) -> (..., K); c a 0-d tensor. zeta_k = 2|a_k|/s asinh(arg_k),
     # arg_k = 2 s (L_p <x - p, a_hat> - c|x - p|^2 <p, a_hat>) / (L_p L_x): two matrix
@@ -867,6 +872,7 @@ def _mlr_logits(x: Tensor, p: Tensor, a: Tensor, c: Tensor) -> Tensor:
     return logits.reshape(*lead, p.shape[0])
 
 
+@float32_math
 def dist2plane(
     x: Tensor, p: Tensor, a: Tensor, *, c: Curvature, signed: bool = False, keepdim: bool = False
 ) -> Tensor:
@@ -911,6 +917,7 @@ def _check_planes(x: Tensor, p: Tensor, a: Tensor, pn: str = "p", an: str = "a")
         )
 
 
+@float32_math
 def mlr_logits(x: Tensor, p: Tensor, a: Tensor, *, c: Curvature) -> Tensor:
     r"""Hyperbolic multinomial logistic regression logits ``zeta_k(x) = (lambda_{p_k} |a_k| / s) asinh(2s <-p_k (+) x, a_k> / ((1 - c|-p_k (+) x|^2)|a_k|))``.
 

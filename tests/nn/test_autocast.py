@@ -15,12 +15,27 @@ import torch
 from layer_helpers import random_points, randomise_biases
 
 import hypergeo
-from hypergeo.nn import DHGC, IHGC, HypAct, MobiusLinear, edge_midpoint, neighbour_midpoint
+from hypergeo.nn import (
+    DHGC,
+    IHGC,
+    HypAct,
+    MobiusLinear,
+    PoincareMLR,
+    edge_midpoint,
+    neighbour_midpoint,
+)
 
 BALL = hypergeo.PoincareBall(c=1.0)
 BF16 = {"device_type": "cpu", "dtype": torch.bfloat16}
 #: relative error ||out_bf16 - out_f32|| / ||out_f32|| allowed per layer (documented)
-TOL = {"MobiusLinear": 0.01, "HypAct": 1e-6, "DHGC": 0.01, "DHGC-edges": 0.01, "IHGC": 0.03}
+TOL = {
+    "MobiusLinear": 0.01,
+    "HypAct": 1e-6,
+    "DHGC": 0.01,
+    "DHGC-edges": 0.01,
+    "IHGC": 0.03,
+    "PoincareMLR": 1e-6,
+}
 
 
 def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
@@ -89,6 +104,7 @@ def _layer_cases():
         "DHGC": (dhgc, (x,)),
         "DHGC-edges": (given, (x[0], ei)),
         "IHGC": (ihgc, (x, *maps)),
+        "PoincareMLR": (PoincareMLR(16, 5, BALL), (x,)),
     }
 
 
@@ -99,8 +115,8 @@ def test_layers_under_bfloat16_autocast(name: str) -> None:
     leaves = [a.detach().clone().requires_grad_() if a.is_floating_point() else a for a in args]
     with torch.autocast(**BF16):
         out = layer(*leaves)
-    # points come out as float32 (the manifold step is the island); IHGC's features are a
-    # Euclidean attention output and follow autocast
+    # points and MLR logits come out as float32 (the manifold step is the island); IHGC's
+    # features are a Euclidean attention output and follow autocast
     assert out.dtype == (torch.bfloat16 if name == "IHGC" else torch.float32)
     assert torch.isfinite(out).all()
     assert _rel(out, ref) <= TOL[name]
@@ -108,7 +124,7 @@ def test_layers_under_bfloat16_autocast(name: str) -> None:
     for t in [*leaves, *layer.parameters()]:
         if t.grad is not None:
             assert torch.isfinite(t.grad).all()
-    if name != "IHGC":
+    if name not in ("IHGC", "PoincareMLR"):
         assert bool((out.norm(dim=-1) < 1).all())  # still points of the ball
 
 

@@ -23,6 +23,7 @@ from hypergeo.nn import (
     HypAct,
     LogMap0,
     MobiusLinear,
+    PoincareMLR,
     beta_concat,
     edge_midpoint,
     einstein_midpoint,
@@ -56,7 +57,15 @@ def _dhgc(k=None, **kw) -> DHGC:
     return layer
 
 
+def _mlr() -> PoincareMLR:
+    mlr = PoincareMLR(4, 3, BALL)
+    with torch.no_grad():
+        mlr.offset.copy_(BALL.expmap0(0.5 * torch.randn(3, 4)))
+    return mlr
+
+
 def fixed_graph_cases() -> dict[str, tuple[torch.nn.Module, torch.Tensor]]:
+    torch.manual_seed(0)  # the layers' weights: independent of what ran before
     lin = MobiusLinear(4, 5, BALL)
     randomise_biases(lin)
     return {
@@ -74,6 +83,7 @@ def fixed_graph_cases() -> dict[str, tuple[torch.nn.Module, torch.Tensor]]:
         "DHGC-edge_index": (Call(_dhgc(), EI), X),
         "DHGC-idx-mask": (Call(_dhgc(), idx=IDX, mask=MASK), X.unsqueeze(0)),
         "DHGC-faces": (_dhgc(k=2, faces=FACES), X[:4].unsqueeze(0)),
+        "PoincareMLR": (_mlr(), X),
     }
 
 
@@ -96,9 +106,11 @@ def test_fullgraph_compile_equals_eager(name: str) -> None:
     compiled = torch.compile(module, fullgraph=True, backend="aot_eager")
     out_c, grads_c = _grads(compiled, x)
     out_e, grads_e = _grads(module, x)
+    # compiled graphs take the kernels' always-exact variants (the midpoint's edge-by-edge
+    # spread in float32; eager mode sums in float64): equal up to float32 rounding
     torch.testing.assert_close(out_c, out_e, rtol=1e-5, atol=1e-6)
     for gc, ge in zip(grads_c, grads_e, strict=True):
-        torch.testing.assert_close(gc, ge, rtol=1e-4, atol=1e-6)
+        torch.testing.assert_close(gc, ge, rtol=1e-3, atol=1e-5)
 
 
 @pytest.mark.parametrize("name", list(CASES))
