@@ -3,9 +3,12 @@
 :class:`ManifoldParameter` tags a tensor with its manifold; :class:`RiemannianAdam` and
 :class:`RiemannianSGD` step it along the manifold and treat every other parameter exactly as
 ``torch.optim.Adam`` / ``torch.optim.SGD`` do, so one optimiser trains a whole hyperbolic
-network (the paper's recipe: Riemannian Adam, lr 1e-4).
+network (the paper's recipe: Riemannian Adam, lr 1e-4). geoopt ``ManifoldParameter`` s are
+stepped with their own manifold; a geoopt optimiser given a hypergeo ball parameter raises
+instead of silently taking a Euclidean step (see :mod:`hypergeo.optim._interop`).
 """
 
+from . import _interop  # noqa: F401  (registers the geoopt step guard)
 from .parameter import ManifoldParameter
 from .radam import RiemannianAdam
 from .rsgd import RiemannianSGD

@@ -7,17 +7,27 @@ from typing import Any
 
 import torch
 from torch import Tensor
+from torch.optim.adam import adam as _torch_adam
 
-from ._common import RiemannianOptimizer, check_update, curved_manifold, move
+from . import _ball
+from ._common import (
+    SMALL_NUMEL,
+    RiemannianOptimizer,
+    manifold_ops,
+    sparse_rows,
+    step_tensor,
+)
+from ._generic import ManifoldOps
 
 __all__ = ["RiemannianAdam"]
 
 
 class RiemannianAdam(RiemannianOptimizer):
-    r"""Adam with Riemannian gradients on :class:`ManifoldParameter` and plain Adam elsewhere.
+    r"""Adam with Riemannian gradients on manifold parameters and ``torch.optim.Adam`` elsewhere.
 
-    For a parameter ``x`` on a curved manifold (rows of shape ``(..., D)``), with the
-    Euclidean gradient ``g`` (plus ``weight_decay * x``, an L2 term on the coordinates):
+    For a parameter ``x`` on a curved manifold (rows of shape ``(..., D)``, the ball of
+    curvature ``-c``), with the Euclidean gradient ``g`` (negated if ``maximize``, plus
+    ``weight_decay * x``, an L2 term on the coordinates):
 
     .. math::
         r = \operatorname{grad}_R = g / \lambda_x^2, \quad
@@ -31,8 +41,22 @@ class RiemannianAdam(RiemannianOptimizer):
     scalar per point (the squared Riemannian norm, as in Bécigneul & Ganea, *Riemannian
     Adaptive Optimization Methods*, ICLR 2019, and geoopt). ``update="retr"`` replaces
     ``Exp_x(u)`` by the retraction ``project(x + u)``; this is exactly geoopt 0.5.1's
-    ``RiemannianAdam``. Plain parameters (and learnable curvatures) and parameters on
-    :class:`~hypergeo.Euclidean` follow ``torch.optim.Adam`` exactly.
+    ``RiemannianAdam``.
+
+    How each tensor is stepped:
+
+    * plain tensors, learnable curvatures and :class:`~hypergeo.Euclidean` parameters:
+      ``torch.optim.adam.adam``, torch's own implementation (``foreach=`` chooses it);
+    * :class:`~hypergeo.PoincareBall` parameters: a fused per-row kernel (Riemannian
+      gradient, moments, exponential map, projection and transport in a few passes), small
+      tensors of one ball concatenated into one call;
+    * geoopt ``ManifoldParameter`` / ``ManifoldTensor`` (or any tensor with a geoopt-style
+      ``.manifold``): that manifold's own ``egrad2rgrad``, ``component_inner``,
+      ``retr_transp`` / ``expmap_transp``, so the step equals geoopt's (``update="retr"``);
+      a manifold without these methods is refused when the optimiser is built;
+    * sparse (COO) gradients, as ``nn.Embedding(sparse=True)`` gives: only the touched rows
+      (points) are read and written, their moments updated lazily as
+      ``torch.optim.SparseAdam`` does (bias corrections from the tensor's step count).
 
     Args:
         params: parameters or parameter groups.
@@ -41,9 +65,21 @@ class RiemannianAdam(RiemannianOptimizer):
         eps: added to the denominator. Default ``1e-8``.
         weight_decay: L2 penalty added to the Euclidean gradient. Default ``0``.
         amsgrad: use the AMSGrad maximum of the second moments. Default ``False``.
-        update: ``"expmap"`` (exponential map) or ``"retr"`` (retraction). Default
-            ``"expmap"``.
+        update: ``"expmap"`` (exponential map) or ``"retr"`` (retraction, geoopt's
+            choice). Default ``"expmap"``.
+        stabilize: every ``stabilize`` steps project the group's manifold parameters back
+            onto their manifold and their moments onto the tangent spaces (geoopt's
+            meaning). Default ``None`` (never).
+        foreach: as ``torch.optim.Adam`` for the Euclidean tensors (``None``: torch's
+            choice); for ball tensors ``False`` steps each tensor alone instead of batching
+            the small ones. Default ``None``.
+        maximize: maximise the objective. Default ``False``.
+        capturable, differentiable, fused: torch's flags; only their defaults are supported
+            (a ``ValueError`` otherwise).
     """
+
+    _tangent_state = ("exp_avg",)
+    _needs_inner = True
 
     def __init__(
         self,
@@ -54,6 +90,13 @@ class RiemannianAdam(RiemannianOptimizer):
         weight_decay: float = 0.0,
         amsgrad: bool = False,
         update: str = "expmap",
+        *,
+        stabilize: int | None = None,
+        foreach: bool | None = None,
+        maximize: bool = False,
+        capturable: bool = False,
+        differentiable: bool = False,
+        fused: bool | None = None,
     ) -> None:
         if not lr >= 0.0:
             raise ValueError(f"lr must be >= 0, got {lr}")
@@ -64,7 +107,6 @@ class RiemannianAdam(RiemannianOptimizer):
                 raise ValueError(f"betas[{i}] must be in [0, 1), got {beta}")
         if not weight_decay >= 0.0:
             raise ValueError(f"weight_decay must be >= 0, got {weight_decay}")
-        check_update(update)
         defaults = dict(
             lr=lr,
             betas=tuple(betas),
@@ -72,48 +114,250 @@ class RiemannianAdam(RiemannianOptimizer):
             weight_decay=weight_decay,
             amsgrad=amsgrad,
             update=update,
+            stabilize=stabilize,
+            foreach=foreach,
+            maximize=maximize,
+            capturable=capturable,
+            differentiable=differentiable,
+            fused=fused,
         )
         super().__init__(params, defaults)
 
-    def _step_param(self, p: Tensor, group: dict[str, Any]) -> None:
-        beta1, beta2 = group["betas"]
-        lr, eps, wd, amsgrad = group["lr"], group["eps"], group["weight_decay"], group["amsgrad"]
-        manifold = curved_manifold(p)
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        super().__setstate__(state)
+        for group in self.param_groups:
+            group.setdefault("amsgrad", False)
+
+    # ---------------------------------------------------------------------------------------
+
+    def _state(self, p: Tensor, kind: str, amsgrad: bool) -> dict[str, Any]:
+        """The state of ``p``, created as torch does (and one second moment per point)."""
         state = self.state[p]
         if len(state) == 0:
-            state["step"] = 0
+            state["step"] = step_tensor()
             state["exp_avg"] = torch.zeros_like(p, memory_format=torch.preserve_format)
-            sq_shape = p.shape if manifold is None else (*p.shape[:-1], 1)
-            state["exp_avg_sq"] = torch.zeros(sq_shape, dtype=p.dtype, device=p.device)
+            if kind == "ball":  # one second moment per point
+                state["exp_avg_sq"] = p.new_zeros((*p.shape[:-1], 1))
+            else:  # torch's layout (geoopt's too: component_inner broadcasts into it)
+                state["exp_avg_sq"] = torch.zeros_like(p, memory_format=torch.preserve_format)
+        if amsgrad and "max_exp_avg_sq" not in state:
+            state["max_exp_avg_sq"] = torch.zeros_like(state["exp_avg_sq"])
+        return state
+
+    def _step_group(self, group: dict[str, Any]) -> bool:
+        parts = self._partition(group)
+        stepped: list[Tensor] = []
+        if parts.euclidean:
+            self._step_euclidean(group, parts.euclidean)
+            stepped += parts.euclidean
+        if parts.ball:
+            self._step_ball(group, parts.ball)
+            stepped += parts.ball
+        for p, ops in parts.generic:
+            self._step_generic(group, p, ops)
+            stepped.append(p)
+        for p, kind, man in parts.sparse:
+            self._step_sparse(group, p, kind, man)
+            stepped.append(p)
+        k = group["stabilize"]
+        return k is not None and any(int(self.state[p]["step"]) % k == 0 for p in stepped)
+
+    def _step_euclidean(self, group: dict[str, Any], params: list[Tensor]) -> None:
+        amsgrad = group["amsgrad"]
+        grads, exp_avgs, exp_avg_sqs, max_sqs, steps = [], [], [], [], []
+        for p in params:
+            state = self._state(p, "euclidean", amsgrad)
+            grads.append(p.grad)
+            exp_avgs.append(state["exp_avg"])
+            exp_avg_sqs.append(state["exp_avg_sq"])
             if amsgrad:
-                state["max_exp_avg_sq"] = torch.zeros_like(state["exp_avg_sq"])
-        state["step"] += 1
-        step = state["step"]
-        exp_avg, exp_avg_sq = state["exp_avg"], state["exp_avg_sq"]
-        grad = p.grad if wd == 0 else p.grad.add(p, alpha=wd)
+                max_sqs.append(state["max_exp_avg_sq"])
+            steps.append(state["step"])
+        beta1, beta2 = group["betas"]
+        _torch_adam(
+            params,
+            grads,
+            exp_avgs,
+            exp_avg_sqs,
+            max_sqs,
+            steps,
+            foreach=group["foreach"],
+            amsgrad=amsgrad,
+            beta1=beta1,
+            beta2=beta2,
+            lr=group["lr"],
+            weight_decay=group["weight_decay"],
+            eps=group["eps"],
+            maximize=group["maximize"],
+        )
+
+    def _kernel_options(self, group: dict[str, Any], step: float) -> dict[str, Any]:
+        beta1, beta2 = group["betas"]
+        return dict(
+            lr=float(group["lr"]),
+            beta1=beta1,
+            beta2=beta2,
+            eps=group["eps"],
+            bias_correction1=1 - beta1**step,
+            bias_correction2=1 - beta2**step,
+            weight_decay=group["weight_decay"],
+            maximize=group["maximize"],
+            retraction=group["update"] == "retr",
+        )
+
+    def _step_ball(self, group: dict[str, Any], params: list[Tensor]) -> None:
+        amsgrad = group["amsgrad"]
+        batches: dict[tuple[Any, ...], list[tuple[Tensor, dict[str, Any]]]] = {}
+        for p in params:
+            state = self._state(p, "ball", amsgrad)
+            state["step"] += 1
+            step = float(state["step"])
+            man = p.manifold
+            ckey = id(man) if man.learnable else man._c_value
+            if group["foreach"] is False or p.numel() > SMALL_NUMEL:
+                key: tuple[Any, ...] = (id(p),)
+            else:
+                key = (p.dtype, p.device, p.shape[-1], ckey, step)
+            batches.setdefault(key, []).append((p, state))
+        for batch in batches.values():
+            p0, state0 = batch[0]
+            D = p0.shape[-1]
+            c = _ball.curvature(p0.manifold, p0)
+            opts = self._kernel_options(group, float(state0["step"]))
+            if len(batch) == 1:
+                _ball.adam_rows(
+                    p0.view(-1, D),
+                    p0.grad.reshape(-1, D).contiguous(),
+                    state0["exp_avg"].view(-1, D),
+                    state0["exp_avg_sq"].view(-1, 1),
+                    state0["max_exp_avg_sq"].view(-1, 1) if amsgrad else None,
+                    c,
+                    **opts,
+                )
+                continue
+            ps = [p for p, _ in batch]
+            sts = [s for _, s in batch]
+            rows = [p.numel() // D for p in ps]
+            x = torch.cat([p.view(-1, D) for p in ps])
+            m = torch.cat([s["exp_avg"].view(-1, D) for s in sts])
+            v = torch.cat([s["exp_avg_sq"].view(-1, 1) for s in sts])
+            vmax = torch.cat([s["max_exp_avg_sq"].view(-1, 1) for s in sts]) if amsgrad else None
+            g = torch.cat([p.grad.reshape(-1, D) for p in ps])
+            _ball.adam_rows(x, g, m, v, vmax, c, **opts)
+            _copy_back([p.view(-1, D) for p in ps], x.split(rows))
+            _copy_back([s["exp_avg"].view(-1, D) for s in sts], m.split(rows))
+            _copy_back([s["exp_avg_sq"].view(-1, 1) for s in sts], v.split(rows))
+            if vmax is not None:
+                _copy_back([s["max_exp_avg_sq"].view(-1, 1) for s in sts], vmax.split(rows))
+
+    def _adam_generic(
+        self,
+        group: dict[str, Any],
+        x: Tensor,
+        grad: Tensor,
+        state: dict[str, Any],
+        ops: ManifoldOps,
+        exp_avg: Tensor,
+        exp_avg_sq: Tensor,
+        max_sq: Tensor | None,
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+        """The Riemannian Adam step through ``ops``; returns ``x', m', v, vmax``."""
+        beta1, beta2 = group["betas"]
+        lr, eps, wd = group["lr"], group["eps"], group["weight_decay"]
+        if group["maximize"]:
+            grad = -grad
+        if wd != 0:
+            grad = grad.add(x, alpha=wd)
+        rgrad = ops.egrad2rgrad(x, grad)
+        sq = ops.sqnorm(x, rgrad)
+        step = float(state["step"])
         bias_correction1 = 1 - beta1**step
         bias_correction2 = 1 - beta2**step
-
-        if manifold is None:  # torch.optim.Adam, operation for operation
-            exp_avg.lerp_(grad, 1 - beta1)
-            exp_avg_sq.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
-            second = exp_avg_sq
-            if amsgrad:
-                torch.maximum(state["max_exp_avg_sq"], exp_avg_sq, out=state["max_exp_avg_sq"])
-                second = state["max_exp_avg_sq"]
-            denom = (second.sqrt() / bias_correction2**0.5).add_(eps)
-            p.addcdiv_(exp_avg, denom, value=-lr / bias_correction1)
-            return
-
-        rgrad = manifold.egrad2rgrad(p, grad)
         exp_avg.mul_(beta1).add_(rgrad, alpha=1 - beta1)
-        exp_avg_sq.mul_(beta2).add_(manifold.inner(p, rgrad, rgrad, keepdim=True), alpha=1 - beta2)
+        exp_avg_sq.mul_(beta2).add_(sq, alpha=1 - beta2)
         second = exp_avg_sq
-        if amsgrad:
-            torch.maximum(state["max_exp_avg_sq"], exp_avg_sq, out=state["max_exp_avg_sq"])
-            second = state["max_exp_avg_sq"]
+        if max_sq is not None:
+            torch.maximum(max_sq, exp_avg_sq, out=max_sq)
+            second = max_sq
         denom = second.div(bias_correction2).sqrt_().add_(eps)
         direction = exp_avg.div(bias_correction1) / denom
-        new_p, new_exp_avg = move(manifold, p.detach(), -lr * direction, exp_avg, group["update"])
-        p.copy_(new_p)
-        exp_avg.copy_(new_exp_avg)
+        new_x, new_m = ops.move(x, -lr * direction, exp_avg, group["update"])
+        assert new_m is not None
+        return new_x, new_m, exp_avg_sq, max_sq
+
+    def _step_generic(self, group: dict[str, Any], p: Tensor, ops: ManifoldOps) -> None:
+        state = self._state(p, "generic", group["amsgrad"])
+        state["step"] += 1
+        new_x, new_m, _, _ = self._adam_generic(
+            group, p, p.grad, state, ops, state["exp_avg"], state["exp_avg_sq"],
+            state.get("max_exp_avg_sq"),
+        )
+        p.copy_(new_x)
+        state["exp_avg"].copy_(new_m)
+
+    def _step_sparse(self, group: dict[str, Any], p: Tensor, kind: str, man: Any) -> None:
+        """Touched rows only: gather, step as dense rows, scatter back (lazy moments)."""
+        idx, gv = sparse_rows(p, p.grad, kind)
+        amsgrad = group["amsgrad"]
+        state = self._state(p, kind, amsgrad)
+        state["step"] += 1
+        x = p[idx]
+        m = state["exp_avg"][idx]
+        v = state["exp_avg_sq"][idx]
+        vmax = state["max_exp_avg_sq"][idx] if amsgrad else None
+        if kind == "ball":
+            D = p.shape[-1]
+            _ball.adam_rows(
+                x.view(-1, D), gv.reshape(-1, D).contiguous(), m.view(-1, D), v.view(-1, 1),
+                None if vmax is None else vmax.view(-1, 1), _ball.curvature(man, x),
+                **self._kernel_options(group, float(state["step"])),
+            )
+        elif kind == "euclidean":
+            x, m, v, vmax = _adam_rows_euclidean(group, x, gv, m, v, vmax, float(state["step"]))
+        else:
+            x, m, v, vmax = self._adam_generic(
+                group, x, gv, state, manifold_ops(kind, man), m, v, vmax  # type: ignore[arg-type]
+            )
+        p[idx] = x
+        state["exp_avg"][idx] = m
+        state["exp_avg_sq"][idx] = v
+        if vmax is not None:
+            state["max_exp_avg_sq"][idx] = vmax
+
+
+def _adam_rows_euclidean(
+    group: dict[str, Any],
+    x: Tensor,
+    g: Tensor,
+    m: Tensor,
+    v: Tensor,
+    vmax: Tensor | None,
+    step: float,
+) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+    """Adam (torch's formula) on gathered rows: the lazy update of ``torch.optim.SparseAdam``."""
+    beta1, beta2 = group["betas"]
+    if group["maximize"]:
+        g = -g
+    if group["weight_decay"] != 0:
+        g = g.add(x, alpha=group["weight_decay"])
+    m.lerp_(g, 1 - beta1)
+    v.mul_(beta2).addcmul_(g, g, value=1 - beta2)
+    second = v
+    if vmax is not None:
+        torch.maximum(vmax, v, out=vmax)
+        second = vmax
+    bias_correction1 = 1 - beta1**step
+    bias_correction2 = 1 - beta2**step
+    denom = (second.sqrt() / bias_correction2**0.5).add_(group["eps"])
+    x = x.addcdiv(m, denom, value=-group["lr"] / bias_correction1)
+    return x, m, v, vmax
+
+
+def _copy_back(dst: list[Tensor], src: Iterable[Tensor]) -> None:
+    """``d.copy_(s)`` for each pair, as one multi-tensor op where torch has it."""
+    src = list(src)
+    if hasattr(torch, "_foreach_copy_"):
+        torch._foreach_copy_(dst, src)
+    else:  # pragma: no cover - torch < 2.1
+        for d, s in zip(dst, src, strict=True):
+            d.copy_(s)

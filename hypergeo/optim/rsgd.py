@@ -7,16 +7,20 @@ from typing import Any
 
 import torch
 from torch import Tensor
+from torch.optim.sgd import sgd as _torch_sgd
 
-from ._common import RiemannianOptimizer, check_update, curved_manifold, move
+from . import _ball
+from ._common import RiemannianOptimizer, manifold_ops, sparse_rows
+from ._generic import ManifoldOps
 
 __all__ = ["RiemannianSGD"]
 
 
 class RiemannianSGD(RiemannianOptimizer):
-    r"""SGD with Riemannian gradients on :class:`ManifoldParameter` and plain SGD elsewhere.
+    r"""SGD with Riemannian gradients on manifold parameters and ``torch.optim.SGD`` elsewhere.
 
-    For a parameter ``x`` on a curved manifold with Euclidean gradient ``g`` (plus
+    For a parameter ``x`` on a curved manifold (the ball of curvature ``-c``, rows
+    ``(..., D)``) with Euclidean gradient ``g`` (negated if ``maximize``, plus
     ``weight_decay * x``):
 
     .. math::
@@ -28,8 +32,13 @@ class RiemannianSGD(RiemannianOptimizer):
     The momentum buffer follows ``torch.optim.SGD`` (a copy of the first gradient, no
     dampening on that step) and is parallel-transported to each new point.
     ``update="retr"`` uses the retraction ``project(x + u)`` instead of ``Exp_x`` (geoopt's
-    choice). Plain parameters, learnable curvatures and parameters on
-    :class:`~hypergeo.Euclidean` follow ``torch.optim.SGD`` exactly.
+    choice). Plain tensors, learnable curvatures and :class:`~hypergeo.Euclidean`
+    parameters go through ``torch.optim.sgd.sgd`` (torch's own implementation, sparse
+    gradients included); :class:`~hypergeo.PoincareBall` parameters through a fused
+    per-row kernel; geoopt manifold tensors through their manifold's own methods (see
+    :class:`RiemannianAdam`). Sparse gradients of manifold parameters update only the
+    touched rows (their momentum too: a row's buffer waits until it is touched again, as
+    geoopt's ``SparseRiemannianSGD``; without momentum this is the dense step exactly).
 
     Args:
         params: parameters or parameter groups.
@@ -40,7 +49,13 @@ class RiemannianSGD(RiemannianOptimizer):
         nesterov: Nesterov momentum (needs ``momentum > 0`` and ``dampening == 0``).
             Default ``False``.
         update: ``"expmap"`` or ``"retr"``. Default ``"expmap"``.
+        stabilize: every ``stabilize`` calls of ``step`` project the group's manifold
+            parameters and momentum buffers back (geoopt's meaning). Default ``None``.
+        foreach, maximize, differentiable, fused: torch's flags, as in
+            :class:`RiemannianAdam`.
     """
+
+    _tangent_state = ("momentum_buffer",)
 
     def __init__(
         self,
@@ -51,6 +66,12 @@ class RiemannianSGD(RiemannianOptimizer):
         weight_decay: float = 0.0,
         nesterov: bool = False,
         update: str = "expmap",
+        *,
+        stabilize: int | None = None,
+        foreach: bool | None = None,
+        maximize: bool = False,
+        differentiable: bool = False,
+        fused: bool | None = None,
     ) -> None:
         if not lr >= 0.0:
             raise ValueError(f"lr must be >= 0, got {lr}")
@@ -63,7 +84,6 @@ class RiemannianSGD(RiemannianOptimizer):
                 f"nesterov=True needs momentum > 0 and dampening == 0, got momentum={momentum}, "
                 f"dampening={dampening}"
             )
-        check_update(update)
         defaults = dict(
             lr=lr,
             momentum=momentum,
@@ -71,30 +91,132 @@ class RiemannianSGD(RiemannianOptimizer):
             weight_decay=weight_decay,
             nesterov=nesterov,
             update=update,
+            stabilize=stabilize,
+            foreach=foreach,
+            maximize=maximize,
+            capturable=False,
+            differentiable=differentiable,
+            fused=fused,
         )
         super().__init__(params, defaults)
 
-    def _step_param(self, p: Tensor, group: dict[str, Any]) -> None:
-        lr, momentum, dampening = group["lr"], group["momentum"], group["dampening"]
-        wd, nesterov = group["weight_decay"], group["nesterov"]
-        manifold = curved_manifold(p)
+    def _transports(self, group: dict[str, Any]) -> bool:
+        return group["momentum"] != 0
+
+    def _step_group(self, group: dict[str, Any]) -> bool:
+        parts = self._partition(group)
+        euclid = parts.euclidean + [p for p, kind, _ in parts.sparse if kind == "euclidean"]
+        if euclid:
+            self._step_euclidean(group, euclid)
+        for p in parts.ball:
+            self._step_ball(group, p)
+        for p, ops in parts.generic:
+            self._step_generic(group, p, ops)
+        for p, kind, man in parts.sparse:
+            if kind != "euclidean":
+                self._step_sparse(group, p, kind, man)
+        k = group["stabilize"]
+        if k is None:
+            return False
+        group["stabilize_step"] = group.get("stabilize_step", 0) + 1
+        return group["stabilize_step"] % k == 0
+
+    def _step_euclidean(self, group: dict[str, Any], params: list[Tensor]) -> None:
+        grads = [p.grad for p in params]
+        bufs = [self.state[p].get("momentum_buffer") for p in params]
+        _torch_sgd(
+            params,
+            grads,
+            bufs,
+            has_sparse_grad=any(g.is_sparse for g in grads),
+            foreach=group["foreach"],
+            weight_decay=group["weight_decay"],
+            momentum=group["momentum"],
+            lr=group["lr"],
+            dampening=group["dampening"],
+            nesterov=group["nesterov"],
+            maximize=group["maximize"],
+        )
+        if group["momentum"] != 0:
+            for p, buf in zip(params, bufs, strict=True):
+                self.state[p]["momentum_buffer"] = buf
+
+    def _options(self, group: dict[str, Any], first: bool) -> dict[str, Any]:
+        return dict(
+            lr=float(group["lr"]),
+            momentum=group["momentum"],
+            dampening=group["dampening"],
+            nesterov=group["nesterov"],
+            weight_decay=group["weight_decay"],
+            maximize=group["maximize"],
+            retraction=group["update"] == "retr",
+            first=first,
+        )
+
+    def _step_ball(self, group: dict[str, Any], p: Tensor) -> None:
+        D = p.shape[-1]
+        buf, first = self._buffer(group, p)
+        _ball.sgd_rows(
+            p.view(-1, D),
+            p.grad.reshape(-1, D).contiguous(),
+            None if buf is None else buf.view(-1, D),
+            _ball.curvature(p.manifold, p),
+            **self._options(group, first),
+        )
+
+    def _buffer(self, group: dict[str, Any], p: Tensor) -> tuple[Tensor | None, bool]:
+        """The momentum buffer of ``p`` (created as zeros) and whether this is its first step."""
+        if group["momentum"] == 0:
+            return None, False
         state = self.state[p]
-        grad = p.grad if wd == 0 else p.grad.add(p, alpha=wd)
-        if manifold is not None:
-            grad = manifold.egrad2rgrad(p, grad)
-        buf = None
-        if momentum != 0:
-            buf = state.get("momentum_buffer")
-            if buf is None:
-                buf = torch.clone(grad).detach()
-                state["momentum_buffer"] = buf
+        buf = state.get("momentum_buffer")
+        if buf is None:
+            buf = state["momentum_buffer"] = torch.zeros_like(p)
+            return buf, True
+        return buf, False
+
+    def _sgd_generic(
+        self, group: dict[str, Any], x: Tensor, grad: Tensor, buf: Tensor | None, first: bool,
+        ops: ManifoldOps,
+    ) -> tuple[Tensor, Tensor | None]:
+        """The Riemannian SGD step through ``ops``; returns ``x'`` and the new buffer."""
+        momentum, dampening = group["momentum"], group["dampening"]
+        if group["maximize"]:
+            grad = -grad
+        if group["weight_decay"] != 0:
+            grad = grad.add(x, alpha=group["weight_decay"])
+        grad = ops.egrad2rgrad(x, grad)
+        if buf is not None:
+            if first:
+                buf.copy_(grad)
             else:
                 buf.mul_(momentum).add_(grad, alpha=1 - dampening)
-            grad = grad.add(buf, alpha=momentum) if nesterov else buf
-        if manifold is None:  # torch.optim.SGD, operation for operation
-            p.add_(grad, alpha=-lr)
-            return
-        new_p, new_buf = move(manifold, p.detach(), -lr * grad, buf, group["update"])
+            grad = grad.add(buf, alpha=momentum) if group["nesterov"] else buf
+        return ops.move(x, -group["lr"] * grad, buf, group["update"])
+
+    def _step_generic(self, group: dict[str, Any], p: Tensor, ops: ManifoldOps) -> None:
+        buf, first = self._buffer(group, p)
+        new_p, new_buf = self._sgd_generic(group, p, p.grad, buf, first, ops)
         p.copy_(new_p)
         if buf is not None and new_buf is not None:
             buf.copy_(new_buf)
+
+    def _step_sparse(self, group: dict[str, Any], p: Tensor, kind: str, man: Any) -> None:
+        """Touched rows only (lazy momentum), gathered, stepped as dense rows, scattered."""
+        idx, gv = sparse_rows(p, p.grad, kind)
+        buf, first = self._buffer(group, p)
+        x = p[idx]
+        b = None if buf is None else buf[idx]
+        if kind == "ball":
+            D = p.shape[-1]
+            _ball.sgd_rows(
+                x.view(-1, D), gv.reshape(-1, D).contiguous(),
+                None if b is None else b.view(-1, D), _ball.curvature(man, x),
+                **self._options(group, first),
+            )
+            new_b = b
+        else:
+            x, new_b = self._sgd_generic(group, x, gv, b, first, manifold_ops(kind, man))
+        p[idx] = x
+        if buf is not None and new_b is not None:
+            buf[idx] = new_b
