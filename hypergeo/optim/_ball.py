@@ -25,6 +25,7 @@ import torch
 from torch import Tensor
 
 from ..manifolds import Manifold, PoincareBall
+from ..manifolds import poincare as P
 
 __all__ = ["adam_rows", "curvature", "is_ball", "sgd_rows"]
 
@@ -80,38 +81,44 @@ def _step_rows(
     """
     finfo = torch.finfo(x.dtype)
     half_eps, tiny = finfo.eps / 2, finfo.tiny
-    rmax = 1.0 - finfo.eps
-    L_rmax = (1.0 - rmax) * (1.0 + rmax)
     Q = _rowdot(x, d, buf, ones).mul_(c)  # c<x, d>
     M = _rowdot(d, d, buf, ones).mul_(c)  # c|d|^2
     if retraction:
-        # y' = x + k d; c|y'|^2 = X + k (2Q + k M)
+        # y = x + k d; c|y|^2 = X + k (2Q + k M); y - x = k d exactly
         sy = torch.addcmul(X, k, torch.addcmul(2 * Q, k, M)).clamp_min_(0.0).sqrt_()
-        alpha_m1 = None
-        beta = k
+        score = sy / (1.0 - _NEAR_ULPS * finfo.eps)
+        Am1, B = None, k
     else:
-        # u = k d; w = t d with s|w| = tanh(s|u| / L_x); then y' = x (+) w = alpha x + beta d
+        # u = k d; w = t d with s|w| = tanh(s|u| / L_x); then y = x (+) w = alpha x + beta d
         su = M.sqrt().mul_(k.abs()).clamp_min_(tiny)
         tau = torch.tanh(su / L)
         t = (tau / su).mul_(k)
         Lw = _conformal(tau, half_eps)
         Z = torch.addcmul(X, t, torch.addcmul(2 * Q, t, M)).clamp_min_(0.0)  # c|x + w|^2
-        inv = torch.addcmul(Z, L, Lw).clamp_min_(tiny).reciprocal_()
-        a = L * inv
-        alpha_m1 = a * (1.0 - Lw)  # alpha - 1 = L_x (1 - L_w) / den, exactly
-        beta = a * t
-        L_pre = a * Lw  # 1 - c|y'|^2 without cancellation
-        sy = (1.0 - L_pre).clamp_min_(0.0).sqrt_()
-    # projection: y = rho y', rho = rmax / max(s|y'|, rmax)
-    rho = sy.clamp_min(rmax).reciprocal_().mul_(rmax)
-    B = rho * beta
-    rm1 = rho - 1.0
-    Am1 = rm1 if alpha_m1 is None else torch.addcmul(rm1, rho, alpha_m1)  # A - 1, accurately
-    if v is None:  # x <- A x + B d = x + (A - 1) x + B d
-        x.addcmul_(x, Am1).addcmul_(d, B)
+        den = torch.addcmul(Z, L, Lw).clamp_min_(tiny)
+        a = L / den
+        Am1 = a * (1.0 - Lw)  # alpha - 1 = L_x (1 - L_w) / den, exactly
+        B = a * t
+        Ly = a * Lw  # 1 - c|y|^2 without cancellation
+        sy = (1.0 - Ly).clamp_min_(0.0).sqrt_()
+        # c|x + w|^2 from the Gram entries cancels when w ~ -x (a long step towards the
+        # origin from near the boundary): flag rows where that error reaches den
+        pieces = torch.addcmul(X, t.abs(), torch.addcmul(2 * Q.abs(), t.abs(), M))
+        score = torch.maximum(
+            pieces.div_(den).mul_(1.0 / _MAX_CANCELLATION), sy / (1.0 - _NEAR_ULPS * finfo.eps)
+        )
+    # Rows that end within a few rounding steps of the boundary (where the projection acts)
+    # or that are ill-conditioned in this basis take the generic path's vector formulas.
+    fallback = _gather_fallback(score, x, d, k, v, c)
+    if v is None:  # x <- x + (A - 1) x + B d
+        if Am1 is not None:
+            x.addcmul_(x, Am1)
+        x.addcmul_(d, B)
+        _apply_fallback(fallback, x, v, retraction)
         return
-    # L_y of the projected point (s|y| = min(s|y'|, rmax))
-    Ly = _conformal(sy.clamp_max(rmax), half_eps) if alpha_m1 is None else L_pre.clamp_min(L_rmax)
+    if Am1 is None:  # retraction: L_y of y = x + k d
+        Ly = _conformal(sy, half_eps)
+        Am1 = torch.zeros_like(k)
     # Gram entries of z = y - x = (A - 1) x + B d, all scaled by c
     ZX = torch.addcmul(Am1 * X, B, Q)  # c<z, x>
     ZD = torch.addcmul(Am1 * Q, B, M)  # c<z, d>
@@ -143,6 +150,43 @@ def _step_rows(
     else:
         v.mul_(f).addcmul_(x, cx).addcmul_(d, cd)
     x.copy_(buf)
+    _apply_fallback(fallback, x, v, retraction)
+
+
+#: A fused row is recomputed by the generic path when the pieces of ``c|x + w|^2`` exceed
+#: the Möbius denominator this many times (error > 16 eps / den) ...
+_MAX_CANCELLATION = 16.0
+#: ... or when it lands beyond ``s|y| = 1 - 8 eps``, where the projection may act.
+_NEAR_ULPS = 8.0
+_Fallback = tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor] | None
+
+
+def _gather_fallback(
+    score: Tensor, x: Tensor, d: Tensor, k: Tensor, v: Tensor | None, c: Tensor
+) -> _Fallback:
+    """Inputs (copies) of the rows with ``score > 1``, or ``None`` if there are none.
+
+    One float reduction and one host read per chunk: cheaper on CPU than a boolean mask.
+    """
+    if not float(score.max()) > 1.0:
+        return None
+    idx = (score.view(-1) > 1.0).nonzero().squeeze(1)
+    u = d[idx] * k[idx]
+    vf = None if v is None else v[idx]
+    return idx, x[idx], u, vf, (c if c.dim() == 0 else c[idx])
+
+
+def _apply_fallback(fallback: _Fallback, x: Tensor, v: Tensor | None, retraction: bool) -> None:
+    """Overwrite the flagged rows with the generic path's step (:func:`_generic.move`)."""
+    if fallback is None:
+        return
+    idx, xf, u, vf, cf = fallback
+    y = P.project(xf + u, c=cf) if retraction else P.expmap(xf, u, c=cf)
+    x[idx] = y
+    if v is not None and vf is not None:
+        moved = P.transp(xf, y, vf, c=cf)
+        plain = vf * (P.lambda_x(xf, c=cf, keepdim=True) / P.lambda_x(y, c=cf, keepdim=True))
+        v[idx] = torch.where(torch.isfinite(moved).all(dim=-1, keepdim=True), moved, plain)
 
 
 def _signed_grad(g: Tensor, x: Tensor, weight_decay: float, maximize: bool) -> tuple[Tensor, float]:
