@@ -253,14 +253,19 @@ def adam_rows(
     for a in range(0, x.shape[0], chunk):
         b = min(a + chunk, x.shape[0])
         _adam_chunk(
-            x[a:b], g[a:b], m[a:b], v[a:b], None if vmax is None else vmax[a:b],
-            _col(c, a, b), buf=buf[: b - a], ones=ones, **kw,
+            x[a:b],
+            g[a:b],
+            m[a:b],
+            v[a:b],
+            None if vmax is None else vmax[a:b],
+            _col(c, a, b),
+            buf=buf[: b - a],
+            ones=ones,
+            **kw,
         )
 
 
-def sgd_rows(
-    x: Tensor, g: Tensor, buf_m: Tensor | None, c: Tensor, **kw: float | bool
-) -> None:
+def sgd_rows(x: Tensor, g: Tensor, buf_m: Tensor | None, c: Tensor, **kw: float | bool) -> None:
     """One Riemannian SGD step on ball rows, in place on ``x`` and the momentum ``buf_m``.
 
     ``x, g, buf_m: (R, D)`` contiguous, ``c`` 0-d or ``(R, 1)``. Keywords: those of
@@ -270,8 +275,13 @@ def sgd_rows(
     for a in range(0, x.shape[0], chunk):
         b = min(a + chunk, x.shape[0])
         _sgd_chunk(
-            x[a:b], g[a:b], None if buf_m is None else buf_m[a:b], _col(c, a, b),
-            buf=buf[: b - a], ones=ones, **kw,
+            x[a:b],
+            g[a:b],
+            None if buf_m is None else buf_m[a:b],
+            _col(c, a, b),
+            buf=buf[: b - a],
+            ones=ones,
+            **kw,
         )
 
 

@@ -161,7 +161,9 @@ class RiemannianOptimizer(torch.optim.Optimizer):
         check_update(defaults["update"])
         check_stabilize(defaults["stabilize"])
         check_torch_options(
-            defaults["foreach"], defaults["differentiable"], defaults["capturable"],
+            defaults["foreach"],
+            defaults["differentiable"],
+            defaults["capturable"],
             defaults["fused"],
         )
         super().__init__(params, defaults)

@@ -289,7 +289,13 @@ class RiemannianAdam(RiemannianOptimizer):
         state = self._state(p, "generic", group["amsgrad"])
         state["step"] += 1
         new_x, new_m, _, _ = self._adam_generic(
-            group, p, p.grad, state, ops, state["exp_avg"], state["exp_avg_sq"],
+            group,
+            p,
+            p.grad,
+            state,
+            ops,
+            state["exp_avg"],
+            state["exp_avg_sq"],
             state.get("max_exp_avg_sq"),
         )
         p.copy_(new_x)
@@ -308,15 +314,26 @@ class RiemannianAdam(RiemannianOptimizer):
         if kind == "ball":
             D = p.shape[-1]
             _ball.adam_rows(
-                x.view(-1, D), gv.reshape(-1, D).contiguous(), m.view(-1, D), v.view(-1, 1),
-                None if vmax is None else vmax.view(-1, 1), _ball.curvature(man, x),
+                x.view(-1, D),
+                gv.reshape(-1, D).contiguous(),
+                m.view(-1, D),
+                v.view(-1, 1),
+                None if vmax is None else vmax.view(-1, 1),
+                _ball.curvature(man, x),
                 **self._kernel_options(group, float(state["step"])),
             )
         elif kind == "euclidean":
             x, m, v, vmax = _adam_rows_euclidean(group, x, gv, m, v, vmax, float(state["step"]))
         else:
             x, m, v, vmax = self._adam_generic(
-                group, x, gv, state, manifold_ops(kind, man), m, v, vmax  # type: ignore[arg-type]
+                group,
+                x,
+                gv,
+                state,
+                manifold_ops(kind, man),
+                m,
+                v,
+                vmax,  # type: ignore[arg-type]
             )
         p[idx] = x
         state["exp_avg"][idx] = m

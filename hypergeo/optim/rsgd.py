@@ -176,7 +176,12 @@ class RiemannianSGD(RiemannianOptimizer):
         return buf, False
 
     def _sgd_generic(
-        self, group: dict[str, Any], x: Tensor, grad: Tensor, buf: Tensor | None, first: bool,
+        self,
+        group: dict[str, Any],
+        x: Tensor,
+        grad: Tensor,
+        buf: Tensor | None,
+        first: bool,
         ops: ManifoldOps,
     ) -> tuple[Tensor, Tensor | None]:
         """The Riemannian SGD step through ``ops``; returns ``x'`` and the new buffer."""
@@ -210,8 +215,10 @@ class RiemannianSGD(RiemannianOptimizer):
         if kind == "ball":
             D = p.shape[-1]
             _ball.sgd_rows(
-                x.view(-1, D), gv.reshape(-1, D).contiguous(),
-                None if b is None else b.view(-1, D), _ball.curvature(man, x),
+                x.view(-1, D),
+                gv.reshape(-1, D).contiguous(),
+                None if b is None else b.view(-1, D),
+                _ball.curvature(man, x),
                 **self._options(group, first),
             )
             new_b = b

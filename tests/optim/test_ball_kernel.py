@@ -35,8 +35,20 @@ def _generic_adam(ball, x, g, m, v, lr, b1, b2, eps, bc1, bc2, update):
 def _fused_adam(x, g, m, v, c, lr, b1, b2, eps, bc1, bc2, update):
     x, m, v = x.clone(), m.clone(), v.clone()
     _ball.adam_rows(
-        x, g, m, v, None, torch.tensor(c, dtype=x.dtype), lr=lr, beta1=b1, beta2=b2, eps=eps,
-        bias_correction1=bc1, bias_correction2=bc2, weight_decay=0.0, maximize=False,
+        x,
+        g,
+        m,
+        v,
+        None,
+        torch.tensor(c, dtype=x.dtype),
+        lr=lr,
+        beta1=b1,
+        beta2=b2,
+        eps=eps,
+        bias_correction1=bc1,
+        bias_correction2=bc2,
+        weight_decay=0.0,
+        maximize=False,
         retraction=update == "retr",
     )
     return x, m, v
@@ -101,9 +113,18 @@ def test_fused_sgd_equals_generic_path(update: str, momentum: float, nesterov: b
         y_ref, b_ref = move(ball, x, -lr * r, None, update)
     y, b = x.clone(), buf.clone()
     _ball.sgd_rows(
-        y, g, b if momentum else None, torch.tensor(c, dtype=F64), lr=lr, momentum=momentum,
-        dampening=0.0, nesterov=nesterov, weight_decay=0.0, maximize=False,
-        retraction=update == "retr", first=False,
+        y,
+        g,
+        b if momentum else None,
+        torch.tensor(c, dtype=F64),
+        lr=lr,
+        momentum=momentum,
+        dampening=0.0,
+        nesterov=nesterov,
+        weight_decay=0.0,
+        maximize=False,
+        retraction=update == "retr",
+        first=False,
     )
     torch.testing.assert_close(y, y_ref, rtol=0, atol=1e-13)
     if momentum:

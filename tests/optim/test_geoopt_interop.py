@@ -108,8 +108,7 @@ def test_stabilize_has_geoopt_meaning(opt_cls, name: str) -> None:
     kw = dict(lr=0.02, stabilize=3)
     if opt_cls is RiemannianSGD:
         kw["momentum"] = 0.9
-    ref_cls = {RiemannianAdam: geoopt.optim.RiemannianAdam, RiemannianSGD: geoopt.optim.RiemannianSGD}
-    ref_cls = ref_cls[opt_cls]
+    ref_cls = getattr(geoopt.optim, opt_cls.__name__)
     ours = _run(lambda p: opt_cls(p, update="retr", **kw), name)
     theirs = _run(lambda p: ref_cls(p, **kw), name, seed_buffer=opt_cls is RiemannianSGD)
     _assert_same(ours, theirs)
@@ -158,10 +157,18 @@ def test_a_manifold_without_the_needed_methods_is_refused(opt_cls) -> None:
     assert "will not make a Euclidean one" in str(info.value)
     # retraction only: fine for update="retr", refused for the default exponential map
     man = geoopt.PoincareBall()
-    sphere_like = type("RetrOnly", (), {
-        "egrad2rgrad": man.egrad2rgrad, "retr": man.retr, "transp": man.transp,
-        "component_inner": man.component_inner, "projx": man.projx, "proju": man.proju,
-    })()
+    sphere_like = type(
+        "RetrOnly",
+        (),
+        {
+            "egrad2rgrad": man.egrad2rgrad,
+            "retr": man.retr,
+            "transp": man.transp,
+            "component_inner": man.component_inner,
+            "projx": man.projx,
+            "proju": man.proju,
+        },
+    )()
     opt_cls([_tagged(sphere_like)], lr=0.1, update="retr")
     with pytest.raises(ValueError, match="expmap"):
         opt_cls([_tagged(sphere_like)], lr=0.1)

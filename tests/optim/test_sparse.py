@@ -26,8 +26,9 @@ def _table(n: int = 12, d: int = 3) -> torch.Tensor:
 
 def _targets(d: int = 3) -> torch.Tensor:
     g = torch.Generator().manual_seed(1)
-    return hypergeo.poincare.expmap0(0.6 * torch.randn(len(BATCHES), 5, d, generator=g,
-                                                       dtype=F64), c=C)
+    return hypergeo.poincare.expmap0(
+        0.6 * torch.randn(len(BATCHES), 5, d, generator=g, dtype=F64), c=C
+    )
 
 
 def _train(table: torch.Tensor, opt: torch.optim.Optimizer, dist, steps: int = 5) -> list:
@@ -149,8 +150,9 @@ def test_sparse_sgd_on_the_ball(update: str) -> None:
 def test_fully_sparse_gradient_of_a_ball_parameter_is_refused() -> None:
     x = ManifoldParameter(_table(), hypergeo.PoincareBall(C))
     opt = RiemannianAdam([x], lr=0.1)
-    x.grad = torch.sparse_coo_tensor(torch.tensor([[0, 1], [2, 0]]), torch.ones(2, dtype=F64),
-                                     x.shape)
+    x.grad = torch.sparse_coo_tensor(
+        torch.tensor([[0, 1], [2, 0]]), torch.ones(2, dtype=F64), x.shape
+    )
     with pytest.raises(ValueError, match="manifold \\(last\\) axis"):
         opt.step()
     assert torch.equal(x.detach(), _table())

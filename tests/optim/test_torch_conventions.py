@@ -142,14 +142,23 @@ def _mixed_group(dtype_b=torch.float32):
     g = torch.Generator().manual_seed(5)
     b1, b2 = hypergeo.PoincareBall(0.5), hypergeo.PoincareBall(2.0)
     b3 = hypergeo.PoincareBall(1.3, learnable=True).double()
-    shapes = [(b1, (7, 3), F64), (b1, (3,), F64), (b2, (4, 2, 3), F64), (b1, (5, 3), dtype_b),
-              (b2, (2, 4), F64), (b3, (6, 3), F64), (b1, (200, 3), F64)]
+    shapes = [
+        (b1, (7, 3), F64),
+        (b1, (3,), F64),
+        (b2, (4, 2, 3), F64),
+        (b1, (5, 3), dtype_b),
+        (b2, (2, 4), F64),
+        (b3, (6, 3), F64),
+        (b1, (200, 3), F64),
+    ]
     params = [
         ManifoldParameter(b.expmap0(0.7 * torch.randn(*s, generator=g, dtype=dt)), b)
         for b, s, dt in shapes
     ]
-    targets = [b.expmap0(0.7 * torch.randn(*p.shape, generator=g, dtype=p.dtype)).detach()
-               for (b, _, _), p in zip(shapes, params, strict=True)]
+    targets = [
+        b.expmap0(0.7 * torch.randn(*p.shape, generator=g, dtype=p.dtype)).detach()
+        for (b, _, _), p in zip(shapes, params, strict=True)
+    ]
     return [b for b, _, _ in shapes], params, targets
 
 
@@ -166,8 +175,9 @@ def test_batched_small_ball_tensors_equal_one_at_a_time(opt_cls) -> None:
         opt = opt_cls(params, **kw)
         for step in range(5):
             opt.zero_grad()
-            loss = sum((b.dist(p, t) ** 2).sum() for b, p, t in zip(balls, params, targets,
-                                                                    strict=True))
+            loss = sum(
+                (b.dist(p, t) ** 2).sum() for b, p, t in zip(balls, params, targets, strict=True)
+            )
             loss.backward()
             if step == 2:
                 params[1].grad = None  # a tensor without gradient mid-way: its step lags
