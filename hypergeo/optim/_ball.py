@@ -1,22 +1,25 @@
 """Fused per-row Poincaré-ball arithmetic of the Riemannian optimisers (private).
 
-A step of Riemannian Adam or SGD on a row ``x`` of the ball of curvature ``-c`` stays in the
-plane spanned by ``x`` and the step direction ``d``: the exponential map (or the retraction),
-the projection and the parallel transport of the moment are all ``a x + b d`` with per-row
-scalars ``a, b``. This module works out those scalars from the Gram entries ``c|x|^2``,
-``c<x, d>``, ``c|d|^2`` (``(R, 1)`` each) and writes the results with a few full-size passes
-over the table: no per-row ``(R, D)`` temporaries besides one buffer, and none of the
+A step of Riemannian Adam or SGD on a row ``x`` of the ball of curvature ``-c`` (``s =
+sqrt(c)``) stays in the plane spanned by ``x`` and the step direction ``d``: the exponential
+map (or the retraction) and the parallel transport of the moment are ``a x + b d`` with
+per-row scalars ``a, b``. This module works those scalars out from the Gram entries
+``X = c|x|^2``, ``Q = c<x, d>``, ``M = c|d|^2`` (``(R, 1)`` columns) and writes the results
+with a few full-size passes over the table: one ``(R, D)`` scratch buffer, and none of the
 generic path's validation, broadcasting checks or ``isfinite`` sweeps over ``(R, D)``.
 
-The formulas are those of :mod:`hypergeo.poincare` (``_expmap`` with its Möbius addition,
-``_project``, ``_transp`` = ``gyr[y, -x] v L_y / L_x`` with the same non-finite fallback),
-rewritten through the identities
+The maths is that of :mod:`hypergeo.poincare` (``expmap`` = ``x (+) tanh(s|u| / L_x) u /
+(s|u|)``, ``transp`` = ``gyr[y, -x] v L_y / L_x`` by Ungar's closed form), rewritten with
 
-* ``1 - c|x (+) w|^2 = L_x L_w / (L_x L_w + c|x + w|^2)`` (so ``L_y`` needs no subtraction),
-* ``s|exp_x(u) - x (+) ...|``: ``w = tanh(s|u| / L_x) u / (s|u|)``, ``s|w| = tanh(s|u| / L_x)``,
+* ``s|w| = tanh(s|u| / L_x)`` for the second summand ``w`` of the exponential map,
+* ``1 - c|x (+) w|^2 = L_x L_w / (L_x L_w + c|x + w|^2)``, so ``L_y`` needs no subtraction.
 
-and are tested against the generic path and geoopt in float64 (``tests/optim``).
-Rows are ``(R, D)`` contiguous views; ``c`` is a 0-d tensor or an ``(R, 1)`` column.
+Rows where this basis is ill-conditioned (``c|x + w|^2`` from Gram entries cancels when a
+long step runs from near the boundary towards the origin: the Möbius denominator is then
+small) or that land within ``8 eps`` of the boundary (where the projection acts) are
+recomputed with :mod:`hypergeo.poincare`'s vector formulas, so the kernel is never less
+accurate than the generic path. Tested against it, against mpmath and against geoopt in
+float64 (``tests/optim``). Rows are ``(R, D)`` contiguous views; ``c`` is a float or a 0-d tensor.
 """
 
 from __future__ import annotations
@@ -35,13 +38,34 @@ def is_ball(manifold: object) -> bool:
     return type(manifold) is PoincareBall
 
 
-def curvature(manifold: Manifold, like: Tensor) -> Tensor:
-    """``c`` of a :class:`~hypergeo.PoincareBall` as a detached 0-d tensor like ``like``."""
+def curvature(manifold: Manifold, like: Tensor) -> Tensor | float:
+    """``c`` of a :class:`~hypergeo.PoincareBall`: a Python float when it is fixed (cast by
+    each op to the rows' dtype, as ``torch.tensor(c, dtype=...)`` would round it), else a
+    detached 0-d tensor like ``like``."""
+    if not manifold.learnable:
+        return float(manifold._c_value)
     return manifold._curv(like).detach()
+
+
+def _scale_by(t: Tensor, c: Tensor | float) -> Tensor:
+    """``t *= c`` in place, skipped for the default ``c = 1``."""
+    return t if isinstance(c, float) and c == 1.0 else t.mul_(c)
 
 
 #: Tables with at least this many entries reduce rows by a matrix-vector product.
 _MV_MIN_NUMEL = 1 << 15
+#: Rows whose Möbius denominator ``L_x L_w + c|x + w|^2`` is below this take the vector
+#: formulas: its Gram-entry pieces sum to at most ``(s|x| + s|w|)^2 < 4``, so the relative
+#: error of the denominator stays below ``16 eps``.
+_MIN_DEN = 0.25
+#: ... as do rows that land beyond ``s|y| = 1 - 8 eps`` (``L_y < 16 eps``).
+_NEAR_ULPS = 8.0
+#: Bytes of one ``(rows, 1)`` column of a chunk (31 744 float32 rows). The per-row scalars
+#: are ~30 such columns alive at once; below glibc's default mmap threshold (128 KiB) they
+#: are recycled from the heap instead of being mapped (and page-faulted in) afresh for every
+#: op, which made the unchunked step of a (100000, 10) table ~3x slower than its arithmetic.
+#: 16-256 KiB measured on the reference machine: 8.0-10.1 ms per step, best at this size.
+_CHUNK_COLUMN_BYTES = 124 * 1024
 
 
 def _rowdot(a: Tensor, b: Tensor, buf: Tensor, ones: Tensor | None) -> Tensor:
@@ -57,94 +81,99 @@ def _rowdot(a: Tensor, b: Tensor, buf: Tensor, ones: Tensor | None) -> Tensor:
     return buf @ ones
 
 
-def _conformal(sx: Tensor, half_eps: float) -> Tensor:
-    """``L = (1 - s|x|)(1 + s|x|)`` from ``s|x|``, floored as :mod:`hypergeo.poincare` does."""
-    return (1.0 - sx).clamp_min_(half_eps).mul_(1.0 + sx)
-
-
 def _step_rows(
     x: Tensor,
     d: Tensor,
-    k: Tensor,
+    eta: float,
+    scale: Tensor | None,
     v: Tensor | None,
     X: Tensor,
     L: Tensor,
-    c: Tensor,
+    c: Tensor | float,
     retraction: bool,
     buf: Tensor,
     ones: Tensor | None,
 ) -> None:
-    """In place: ``x <- Exp_x(k d)`` (or ``project(x + k d)``), ``v <- P_{x -> x'}(v)``.
+    """In place: ``x <- Exp_x(u)`` (or ``project(x + u)``), ``v <- P_{x -> x'}(v)``, with
+    ``u = -eta * scale * d``.
 
-    ``x, d, v: (R, D)``; ``k, X = c|x|^2, L = L_x: (R, 1)``. ``v`` may be ``d`` itself
-    (Adam transports the direction it stepped along) or ``None`` (no transport).
+    ``x, d, v: (R, D)``; ``scale, X = c|x|^2, L = L_x: (R, 1)``; ``eta >= 0``; ``scale``
+    ``None`` means 1. ``v`` may be ``d`` itself (Adam transports the direction it stepped
+    along) or ``None`` (no transport).
     """
     finfo = torch.finfo(x.dtype)
-    half_eps, tiny = finfo.eps / 2, finfo.tiny
-    Q = _rowdot(x, d, buf, ones).mul_(c)  # c<x, d>
-    M = _rowdot(d, d, buf, ones).mul_(c)  # c|d|^2
+    eps, tiny = finfo.eps, finfo.tiny
+    Q = _scale_by(_rowdot(x, d, buf, ones), c)  # c<x, d>
+    M = _scale_by(_rowdot(d, d, buf, ones), c)  # c|d|^2
     if retraction:
-        # y = x + k d; c|y|^2 = X + k (2Q + k M); y - x = k d exactly
-        sy = torch.addcmul(X, k, torch.addcmul(2 * Q, k, M)).clamp_min_(0.0).sqrt_()
-        score = sy / (1.0 - _NEAR_ULPS * finfo.eps)
+        # y = x + k d, k = -eta * scale; c|y|^2 = X + 2k (Q + k M / 2); y - x = k d exactly
+        k = torch.full_like(X, -eta) if scale is None else scale * -eta
+        Y = torch.addcmul(X, k, torch.addcmul(Q, k, M, value=0.5), value=2.0)
+        sy = Y.clamp_min_(0.0).sqrt_()
+        fallback = _gather_fallback(not float(sy.max()) <= 1.0 - _NEAR_ULPS * eps, sy, x, d, k,
+                                    v, c, lambda: sy > 1.0 - _NEAR_ULPS * eps)
         Am1, B = None, k
+        if v is not None:
+            Ly = torch.rsub(sy.square(), 1.0).clamp_min_(eps)
     else:
-        # u = k d; w = t d with s|w| = tanh(s|u| / L_x); then y = x (+) w = alpha x + beta d
-        su = M.sqrt().mul_(k.abs()).clamp_min_(tiny)
-        tau = torch.tanh(su / L)
-        t = (tau / su).mul_(k)
-        Lw = _conformal(tau, half_eps)
-        Z = torch.addcmul(X, t, torch.addcmul(2 * Q, t, M)).clamp_min_(0.0)  # c|x + w|^2
-        den = torch.addcmul(Z, L, Lw).clamp_min_(tiny)
+        # w = t d with s|w| = tau = tanh(s|u| / L_x); y = x (+) w = (1 + Am1) x + B d
+        sqrtM = M.sqrt().clamp_min_(tiny)
+        su = sqrtM * eta if scale is None else torch.mul(scale, sqrtM).mul_(eta)  # s|u|
+        tau = torch.tanh(su.div_(L))
+        t = tau.div(sqrtM).neg_()
+        tau2 = tau.square_()
+        Lw = torch.rsub(tau2, 1.0).clamp_min_(eps)
+        Z = torch.addcmul(X, t, torch.addcmul(Q, t, M, value=0.5), value=2.0)  # c|x + w|^2
+        den = torch.addcmul(Z, L, Lw)  # L_x L_w + c|x + w|^2
         a = L / den
-        Am1 = a * (1.0 - Lw)  # alpha - 1 = L_x (1 - L_w) / den, exactly
+        Am1 = a * tau2  # alpha - 1 = L_x (1 - L_w) / den, exactly
         B = a * t
         Ly = a * Lw  # 1 - c|y|^2 without cancellation
-        sy = (1.0 - Ly).clamp_min_(0.0).sqrt_()
-        # c|x + w|^2 from the Gram entries cancels when w ~ -x (a long step towards the
-        # origin from near the boundary): flag rows where that error reaches den
-        pieces = torch.addcmul(X, t.abs(), torch.addcmul(2 * Q.abs(), t.abs(), M))
-        score = torch.maximum(
-            pieces.div_(den).mul_(1.0 / _MAX_CANCELLATION), sy / (1.0 - _NEAR_ULPS * finfo.eps)
+        bad = not (float(den.min()) >= _MIN_DEN and float(Ly.min()) >= 2 * _NEAR_ULPS * eps)
+        fallback = _gather_fallback(
+            bad, None, x, d, None, v, c,
+            lambda: (den < _MIN_DEN) | (Ly < 2 * _NEAR_ULPS * eps) | den.isnan(),
+            eta=eta, scale=scale,
         )
-    # Rows that end within a few rounding steps of the boundary (where the projection acts)
-    # or that are ill-conditioned in this basis take the generic path's vector formulas.
-    fallback = _gather_fallback(score, x, d, k, v, c)
     if v is None:  # x <- x + (A - 1) x + B d
         if Am1 is not None:
             x.addcmul_(x, Am1)
         x.addcmul_(d, B)
         _apply_fallback(fallback, x, v, retraction)
         return
-    if Am1 is None:  # retraction: L_y of y = x + k d
-        Ly = _conformal(sy, half_eps)
-        Am1 = torch.zeros_like(k)
-    # Gram entries of z = y - x = (A - 1) x + B d, all scaled by c
-    ZX = torch.addcmul(Am1 * X, B, Q)  # c<z, x>
-    ZD = torch.addcmul(Am1 * Q, B, M)  # c<z, d>
-    ZZ = torch.addcmul(Am1 * ZX, B, ZD)  # c|z|^2
-    YY = 1.0 - Ly  # c|y|^2
+    # Gram entries of z = y - x = (A - 1) x + B d, c-scaled
+    if Am1 is None:  # retraction: z = k d
+        ZX, ZD = B * Q, B * M
+        ZZ = B * ZD
+    else:
+        ZX = torch.addcmul(Am1 * X, B, Q)  # c<z, x>
+        ZD = torch.addcmul(Am1 * Q, B, M)  # c<z, d>
+        ZZ = torch.addcmul(Am1 * ZX, B, ZD)  # c|z|^2
+    YY = torch.rsub(Ly, 1.0)  # c|y|^2
     YZ = ZX + ZZ  # c<y, z>
-    two_over_den = torch.addcmul(ZZ, Ly, L).clamp_min_(tiny).reciprocal_().mul_(2.0)
+    h = torch.addcmul(ZZ, Ly, L).reciprocal_()  # 1 / (L_y L_x + c|y - x|^2) >= ... > 0
     f = Ly / L  # lambda_x / lambda_y
     if v is d:
         ZV, YV = ZD, Q + ZD  # c<z, v>, c<y, v>
     else:
-        QV = _rowdot(x, v, buf, ones).mul_(c)
-        DV = _rowdot(d, v, buf, ones).mul_(c)
-        ZV = torch.addcmul(Am1 * QV, B, DV)
+        QV = _scale_by(_rowdot(x, v, buf, ones), c)
+        DV = _scale_by(_rowdot(d, v, buf, ones), c)
+        ZV = torch.addcmul(Am1 * QV, B, DV) if Am1 is not None else B * DV
         YV = QV + ZV
-    # gyr[y, -x] v = v + ag y + bg z (the closed form of poincare._gyration, c-scaled). Its
-    # denominator L_y L_x + c|y - x|^2 >= L_y L_x > eps^2 / 4 has no cancellation, so the
-    # generic path's fallback for non-finite rows is not needed here.
-    ag = torch.add(Ly, YZ, alpha=2.0).mul_(ZV).sub_(YV * ZZ).mul_(two_over_den)
-    nbg = torch.addcmul(Ly * YV, YY, ZV).mul_(two_over_den)  # -bg
-    # P(v) = f [(ag A + bg (A - 1)) x + (ag + bg) B d + v] = f [(ag + s (A-1)) x + s B d + v]
-    agbg = ag - nbg  # s = ag + bg
-    cx = torch.addcmul(ag, agbg, Am1).mul_(f)
-    cd = agbg.mul_(B).mul_(f)
+    # gyr[y, -x] v = v + ag y + bg z (poincare._gyration's closed form, c-scaled), with
+    # ag = 2h ((L_y + 2 YZ) ZV - YV ZZ), -bg = 2h (L_y YV + YY ZV); P(v) = f gyr[y, -x] v
+    #    = f [v + (ag + (ag + bg)(A - 1)) x + (ag + bg) B d]
+    ag = torch.addcmul(YV * ZZ, torch.add(Ly, YZ, alpha=2.0), ZV, value=-1.0).mul_(h)  # -ag/2
+    nbg = torch.addcmul(Ly * YV, YY, ZV).mul_(h)  # -bg/2
+    s = ag.add(nbg).mul_(-2.0)  # ag + bg
+    f2 = -2.0 * f
+    cx = ag.mul_(f2) if Am1 is None else torch.addcmul(ag, s, Am1, value=-0.5).mul_(f2)
+    cd = s.mul_(B).mul_(f)
     # y = x + (A - 1) x + B d into buf, then v (which needs the old x), then x
-    torch.addcmul(x, x, Am1, out=buf).addcmul_(d, B)
+    if Am1 is None:
+        torch.addcmul(x, d, B, out=buf)
+    else:
+        torch.addcmul(x, x, Am1, out=buf).addcmul_(d, B)
     if v is d:
         v.mul_(cd.add_(f)).addcmul_(x, cx)
     else:
@@ -153,27 +182,32 @@ def _step_rows(
     _apply_fallback(fallback, x, v, retraction)
 
 
-#: A fused row is recomputed by the generic path when the pieces of ``c|x + w|^2`` exceed
-#: the Möbius denominator this many times (error > 16 eps / den) ...
-_MAX_CANCELLATION = 16.0
-#: ... or when it lands beyond ``s|y| = 1 - 8 eps``, where the projection may act.
-_NEAR_ULPS = 8.0
-_Fallback = tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor] | None
+_Fallback = tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor | float] | None
 
 
 def _gather_fallback(
-    score: Tensor, x: Tensor, d: Tensor, k: Tensor, v: Tensor | None, c: Tensor
+    any_bad: bool,
+    _sy: Tensor | None,
+    x: Tensor,
+    d: Tensor,
+    k: Tensor | None,
+    v: Tensor | None,
+    c: Tensor | float,
+    mask: object,
+    eta: float = 0.0,
+    scale: Tensor | None = None,
 ) -> _Fallback:
-    """Inputs (copies) of the rows with ``score > 1``, or ``None`` if there are none.
-
-    One float reduction and one host read per chunk: cheaper on CPU than a boolean mask.
-    """
-    if not float(score.max()) > 1.0:
+    """Inputs (copies) of the flagged rows, or ``None`` when no row is (the common case:
+    the flag is two reductions read on the host per chunk, no boolean ``(R, 1)`` ops)."""
+    if not any_bad:
         return None
-    idx = (score.view(-1) > 1.0).nonzero().squeeze(1)
-    u = d[idx] * k[idx]
+    idx = mask().view(-1).nonzero().squeeze(1)  # type: ignore[operator]
+    if k is None:
+        u = d[idx] * -eta if scale is None else d[idx] * (scale[idx] * -eta)
+    else:
+        u = d[idx] * k[idx]
     vf = None if v is None else v[idx]
-    return idx, x[idx], u, vf, (c if c.dim() == 0 else c[idx])
+    return idx, x[idx], u, vf, c
 
 
 def _apply_fallback(fallback: _Fallback, x: Tensor, v: Tensor | None, retraction: bool) -> None:
@@ -189,7 +223,9 @@ def _apply_fallback(fallback: _Fallback, x: Tensor, v: Tensor | None, retraction
         v[idx] = torch.where(torch.isfinite(moved).all(dim=-1, keepdim=True), moved, plain)
 
 
-def _signed_grad(g: Tensor, x: Tensor, weight_decay: float, maximize: bool) -> tuple[Tensor, float]:
+def _signed_grad(
+    g: Tensor, x: Tensor, weight_decay: float, maximize: bool
+) -> tuple[Tensor, float]:
     """``(h, sign)`` with ``sign * h = (-g if maximize else g) + weight_decay * x`` (torch's
     order); without weight decay ``h`` is ``g`` itself (no copy) and the sign is folded in."""
     if weight_decay == 0:
@@ -200,20 +236,16 @@ def _signed_grad(g: Tensor, x: Tensor, weight_decay: float, maximize: bool) -> t
 
 
 def _prepare(
-    x: Tensor, c: Tensor, buf: Tensor, ones: Tensor | None
-) -> tuple[Tensor, Tensor, Tensor]:
-    """``X = c|x|^2``, ``L_x`` and ``q = (L_x / 2)^2`` (egrad2rgrad's factor), ``(R, 1)``."""
-    X = _rowdot(x, x, buf, ones).mul_(c)
-    L = _conformal(X.sqrt(), torch.finfo(x.dtype).eps / 2)
-    q = L.square().mul_(0.25)
-    return X, L, q
+    x: Tensor, c: Tensor | float, buf: Tensor, ones: Tensor | None
+) -> tuple[Tensor, Tensor]:
+    """``X = c|x|^2`` and ``L_x = 1 - c|x|^2`` floored at ``eps``, ``(R, 1)``.
 
-
-#: Bytes of one ``(rows, 1)`` column of a chunk. The per-row scalars are ~40 such columns
-#: alive at once; below glibc's default mmap threshold (128 KiB) they are recycled from the
-#: heap instead of being mapped (and page-faulted in) afresh for every op, which made the
-#: unchunked step of a (100000, 10) table ~3x slower than its arithmetic.
-_CHUNK_COLUMN_BYTES = 1 << 16
+    ``1 - X`` and the factored ``(1 - s|x|)(1 + s|x|)`` carry the same absolute error
+    (``|x|`` is rounded either way); the floor keeps ``L_x > 0`` on the boundary.
+    """
+    X = _scale_by(_rowdot(x, x, buf, ones), c)
+    L = torch.rsub(X, 1.0).clamp_min_(torch.finfo(x.dtype).eps)
+    return X, L
 
 
 def _chunks(x: Tensor) -> tuple[int, Tensor, Tensor | None]:
@@ -228,9 +260,19 @@ def _chunks(x: Tensor) -> tuple[int, Tensor, Tensor | None]:
     return chunk, buf, ones
 
 
-def _col(c: Tensor, a: int, b: int) -> Tensor:
-    """Rows ``a:b`` of a per-row curvature column, or ``c`` itself when it is 0-d."""
-    return c if c.dim() == 0 else c[a:b]
+def _rows(buf: Tensor, n: int) -> Tensor:
+    """The first ``n`` rows of the scratch buffer (itself when it has ``n`` rows)."""
+    return buf if buf.shape[0] == n else buf[:n]
+
+
+def _slices(rows: int, chunk: int, *tensors: Tensor | None):
+    """``(a, b, views)`` for each chunk of rows (the tensors themselves for one chunk)."""
+    if chunk >= rows:
+        yield 0, rows, tensors
+        return
+    for a in range(0, rows, chunk):
+        b = min(a + chunk, rows)
+        yield a, b, tuple(None if t is None else t[a:b] for t in tensors)
 
 
 def adam_rows(
@@ -239,50 +281,31 @@ def adam_rows(
     m: Tensor,
     v: Tensor,
     vmax: Tensor | None,
-    c: Tensor,
+    c: Tensor | float,
     **kw: float | bool,
 ) -> None:
     """One Riemannian Adam step on ball rows, in place on ``x, m, v`` (and ``vmax``).
 
     ``r = (L_x/2)^2 g``, ``m <- b1 m + (1 - b1) r``, ``v <- b2 v + (1 - b2) |r|_x^2``,
     ``x <- Exp_x(-lr m_hat / (sqrt(v_hat) + eps))`` (or the retraction), ``m <- P(m)``;
-    ``x, g, m: (R, D)`` contiguous, ``v, vmax: (R, 1)``, ``c`` 0-d or ``(R, 1)``; ``g`` (the
-    Euclidean gradient) is read only. Keywords: those of :func:`_adam_chunk`.
+    ``x, g, m: (R, D)`` contiguous, ``v, vmax: (R, 1)``, ``c`` a float or 0-d; ``g`` (the Euclidean
+    gradient) is read only. Keywords: those of :func:`_adam_chunk`.
     """
     chunk, buf, ones = _chunks(x)
-    for a in range(0, x.shape[0], chunk):
-        b = min(a + chunk, x.shape[0])
-        _adam_chunk(
-            x[a:b],
-            g[a:b],
-            m[a:b],
-            v[a:b],
-            None if vmax is None else vmax[a:b],
-            _col(c, a, b),
-            buf=buf[: b - a],
-            ones=ones,
-            **kw,
-        )
+    for a, b, (xs, gs, ms, vs, vms) in _slices(x.shape[0], chunk, x, g, m, v, vmax):
+        _adam_chunk(xs, gs, ms, vs, vms, c, buf=_rows(buf, b - a), ones=ones, **kw)
 
 
-def sgd_rows(x: Tensor, g: Tensor, buf_m: Tensor | None, c: Tensor, **kw: float | bool) -> None:
+def sgd_rows(
+    x: Tensor, g: Tensor, buf_m: Tensor | None, c: Tensor | float, **kw: float | bool
+) -> None:
     """One Riemannian SGD step on ball rows, in place on ``x`` and the momentum ``buf_m``.
 
-    ``x, g, buf_m: (R, D)`` contiguous, ``c`` 0-d or ``(R, 1)``. Keywords: those of
-    :func:`_sgd_chunk`.
+    ``x, g, buf_m: (R, D)`` contiguous, ``c`` a float or 0-d. Keywords: those of :func:`_sgd_chunk`.
     """
     chunk, buf, ones = _chunks(x)
-    for a in range(0, x.shape[0], chunk):
-        b = min(a + chunk, x.shape[0])
-        _sgd_chunk(
-            x[a:b],
-            g[a:b],
-            None if buf_m is None else buf_m[a:b],
-            _col(c, a, b),
-            buf=buf[: b - a],
-            ones=ones,
-            **kw,
-        )
+    for a, b, (xs, gs, bs) in _slices(x.shape[0], chunk, x, g, buf_m):
+        _sgd_chunk(xs, gs, bs, c, buf=_rows(buf, b - a), ones=ones, **kw)
 
 
 def _adam_chunk(
@@ -291,7 +314,7 @@ def _adam_chunk(
     m: Tensor,
     v: Tensor,
     vmax: Tensor | None,
-    c: Tensor,
+    c: Tensor | float,
     *,
     buf: Tensor,
     ones: Tensor | None,
@@ -307,23 +330,26 @@ def _adam_chunk(
 ) -> None:
     """:func:`adam_rows` on one chunk of rows; ``buf: (R, D)`` scratch."""
     g, sign = _signed_grad(g, x, weight_decay, maximize)
-    X, L, q = _prepare(x, c, buf, ones)
+    X, L = _prepare(x, c, buf, ones)
+    L2 = L.square()  # r = (L_x / 2)^2 g and |r|_x^2 = (L_x / 2)^2 |g|^2
     G = _rowdot(g, g, buf, ones)
-    m.mul_(beta1).addcmul_(g, q, value=sign * (1.0 - beta1))
-    v.mul_(beta2).addcmul_(q, G, value=1.0 - beta2)  # |r|_x^2 = lambda^2 |q g|^2 = q |g|^2
+    m.mul_(beta1).addcmul_(g, L2, value=0.25 * sign * (1.0 - beta1))
+    v.mul_(beta2).addcmul_(L2, G, value=0.25 * (1.0 - beta2))
     second = v
     if vmax is not None:
         torch.maximum(vmax, v, out=vmax)
         second = vmax
-    k = (second / bias_correction2).sqrt_().add_(eps).reciprocal_().mul_(-lr / bias_correction1)
-    _step_rows(x, m, k, m, X, L, c, retraction, buf, ones)
+    denom = second.mul(1.0 / bias_correction2).sqrt_().add_(eps)
+    _step_rows(
+        x, m, lr / bias_correction1, denom.reciprocal_(), m, X, L, c, retraction, buf, ones
+    )
 
 
 def _sgd_chunk(
     x: Tensor,
     g: Tensor,
     buf_m: Tensor | None,
-    c: Tensor,
+    c: Tensor | float,
     *,
     buf: Tensor,
     ones: Tensor | None,
@@ -341,18 +367,16 @@ def _sgd_chunk(
     ``b <- P(b)``. ``buf_m`` is ``None`` without momentum.
     """
     g, sign = _signed_grad(g, x, weight_decay, maximize)
-    X, L, q = _prepare(x, c, buf, ones)
+    X, L = _prepare(x, c, buf, ones)
+    q = L.square().mul_(0.25 * sign)  # r = q g
     if buf_m is None:  # x <- Exp_x(-lr q g)
-        _step_rows(x, g, q.mul_(-lr * sign), None, X, L, c, retraction, buf, ones)
+        if sign < 0:
+            g, q = g.neg(), q.neg_()
+        _step_rows(x, g, lr, q, None, X, L, c, retraction, buf, ones)
         return
     if first:
         torch.mul(g, q, out=buf_m)
-        if sign < 0:
-            buf_m.neg_()
     else:
-        buf_m.mul_(momentum).addcmul_(g, q, value=sign * (1.0 - dampening))
-    if nesterov:
-        d = torch.mul(g, q.mul_(sign)).add_(buf_m, alpha=momentum)
-        _step_rows(x, d, torch.full_like(q, -lr), buf_m, X, L, c, retraction, buf, ones)
-    else:
-        _step_rows(x, buf_m, torch.full_like(q, -lr), buf_m, X, L, c, retraction, buf, ones)
+        buf_m.mul_(momentum).addcmul_(g, q, value=1.0 - dampening)
+    d = torch.mul(g, q).add_(buf_m, alpha=momentum) if nesterov else buf_m
+    _step_rows(x, d, lr, None, buf_m, X, L, c, retraction, buf, ones)

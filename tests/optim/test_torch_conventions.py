@@ -69,8 +69,7 @@ def test_bad_foreach_and_stabilize_are_refused() -> None:
             RiemannianAdam(p, stabilize=bad)  # type: ignore[arg-type]
 
 
-def _ball_problem(dtype=F64):
-    c = 0.8
+def _ball_problem(dtype=F64, c: float = 0.8):
     ball = hypergeo.PoincareBall(c)
     g = torch.Generator().manual_seed(4)
     target = ball.expmap0(0.5 * torch.randn(6, 3, generator=g, dtype=dtype))
@@ -203,17 +202,21 @@ def test_state_layout_of_ball_and_plain_tensors() -> None:
         assert float(s["step"]) == 1.0
 
 
-def test_non_contiguous_ball_parameter_takes_the_generic_path() -> None:
-    ball, target, x0 = _ball_problem()
+@pytest.mark.parametrize("c", [1.0, 0.8])
+@pytest.mark.parametrize("update", ["expmap", "retr"])
+def test_fused_path_equals_the_generic_path_in_training(c: float, update: str) -> None:
+    # a non-contiguous ball parameter takes the generic path (one tensor at a time)
+    ball, target, x0 = _ball_problem(c=c)
     outs = []
     for transpose in (False, True):
         data = x0.t().contiguous().t() if transpose else x0.clone()
         x = ManifoldParameter(data, ball)
         assert x.is_contiguous() is not transpose
-        opt = RiemannianAdam([x], lr=0.05)
+        opt = RiemannianAdam([x], lr=0.05, update=update)
         for _ in range(5):
             opt.zero_grad()
             (ball.dist(x, target) ** 2).sum().backward()
             opt.step()
         outs.append(x.detach().clone())
     torch.testing.assert_close(outs[0], outs[1], rtol=0, atol=1e-13)
+    assert (outs[0] - x0).abs().max() > 0.05
