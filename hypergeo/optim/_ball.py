@@ -141,45 +141,103 @@ def _step_rows(
         x.addcmul_(d, B)
         _apply_fallback(fallback, x, v, retraction)
         return
-    # Gram entries of z = y - x = (A - 1) x + B d, c-scaled
-    if Am1 is None:  # retraction: z = k d
-        ZX, ZD = B * Q, B * M
-        ZZ = B * ZD
+    if Am1 is None:
+        cx, cd, cv = _transport_retraction(x, d, v, B, X, Q, M, L, Ly, c, buf, ones)
     else:
-        ZX = torch.addcmul(Am1 * X, B, Q)  # c<z, x>
-        ZD = torch.addcmul(Am1 * Q, B, M)  # c<z, d>
-        ZZ = torch.addcmul(Am1 * ZX, B, ZD)  # c|z|^2
-    YY = torch.rsub(Ly, 1.0)  # c|y|^2
-    YZ = ZX + ZZ  # c<y, z>
-    h = torch.addcmul(ZZ, Ly, L).reciprocal_()  # 1 / (L_y L_x + c|y - x|^2) >= ... > 0
-    f = Ly / L  # lambda_x / lambda_y
-    if v is d:
-        ZV, YV = ZD, Q + ZD  # c<z, v>, c<y, v>
-    else:
-        QV = _scale_by(_rowdot(x, v, buf, ones), c)
-        DV = _scale_by(_rowdot(d, v, buf, ones), c)
-        ZV = torch.addcmul(Am1 * QV, B, DV) if Am1 is not None else B * DV
-        YV = QV + ZV
-    # gyr[y, -x] v = v + ag y + bg z (poincare._gyration's closed form, c-scaled), with
-    # ag = 2h ((L_y + 2 YZ) ZV - YV ZZ), -bg = 2h (L_y YV + YY ZV); P(v) = f gyr[y, -x] v
-    #    = f [v + (ag + (ag + bg)(A - 1)) x + (ag + bg) B d]
-    ag = torch.addcmul(YV * ZZ, torch.add(Ly, YZ, alpha=2.0), ZV, value=-1.0).mul_(h)  # -ag/2
-    nbg = torch.addcmul(Ly * YV, YY, ZV).mul_(h)  # -bg/2
-    s = ag.add(nbg).mul_(-2.0)  # ag + bg
-    f2 = -2.0 * f
-    cx = ag.mul_(f2) if Am1 is None else torch.addcmul(ag, s, Am1, value=-0.5).mul_(f2)
-    cd = s.mul_(B).mul_(f)
+        cx, cd, cv = _transport_expmap(x, d, v, t, den, X, Q, M, L, Ly, c, buf, ones)
     # y = x + (A - 1) x + B d into buf, then v (which needs the old x), then x
     if Am1 is None:
         torch.addcmul(x, d, B, out=buf)
     else:
         torch.addcmul(x, x, Am1, out=buf).addcmul_(d, B)
-    if v is d:
-        v.mul_(cd.add_(f)).addcmul_(x, cx)
-    else:
-        v.mul_(f).addcmul_(x, cx).addcmul_(d, cd)
+    v.mul_(cv).addcmul_(x, cx)
+    if cd is not None:
+        v.addcmul_(d, cd)
     x.copy_(buf)
     _apply_fallback(fallback, x, v, retraction)
+
+
+def _transport_expmap(
+    x: Tensor,
+    d: Tensor,
+    v: Tensor,
+    t: Tensor,
+    den: Tensor,
+    X: Tensor,
+    Q: Tensor,
+    M: Tensor,
+    L: Tensor,
+    Ly: Tensor,
+    c: Tensor | float,
+    buf: Tensor,
+    ones: Tensor | None,
+) -> tuple[Tensor, Tensor | None, Tensor]:
+    """``(cx, cd, cv)`` with ``P(v) = cx x + cd d + cv v`` for ``y = x (+) t d``.
+
+    ``gyr[x (+) w, -x] = gyr[x, w]`` (a gyrogroup identity), so with Ungar's closed form for
+    ``gyr[x, w] v`` and ``w = t d`` everything is in Gram entries already at hand:
+    ``P(v) = f (v + 2 (A x + B t d) / den)``, ``f = L_y / L_x``, ``den = 1 + 2c<x, w> +
+    c^2 |x|^2 |w|^2``, ``A = t c<d, v> (1 + 2 t Q) - t^2 M c<x, v>``,
+    ``B = -(t c<d, v> X + c<x, v>)``; for ``v = d``: ``A = t M (1 + t Q)``, ``B = -(t M X +
+    Q)``. No cancellation: ``den >= 1/4`` on this path and ``A`` vanishes with the step.
+    """
+    f = Ly / L
+    h = torch.div(f, den).mul_(2.0)  # 2 f / den
+    if v is d:
+        tM = t * M
+        A = torch.mul(t, Q).add_(1.0).mul_(tM)
+        nB = torch.addcmul(Q, tM, X)  # -B
+        return h.mul(A), None, torch.addcmul(f, h, t * nB, value=-1.0)
+    QV = _scale_by(_rowdot(x, v, buf, ones), c)
+    DV = _scale_by(_rowdot(d, v, buf, ones), c)
+    tDV = t * DV
+    A = torch.addcmul(tDV, tDV, t * Q, value=2.0).sub_(t.square().mul_(M).mul_(QV))
+    nB = torch.addcmul(QV, tDV, X)
+    return h * A, h.mul_(t).mul_(nB).neg_(), f
+
+
+def _transport_retraction(
+    x: Tensor,
+    d: Tensor,
+    v: Tensor,
+    k: Tensor,
+    X: Tensor,
+    Q: Tensor,
+    M: Tensor,
+    L: Tensor,
+    Ly: Tensor,
+    c: Tensor | float,
+    buf: Tensor,
+    ones: Tensor | None,
+) -> tuple[Tensor, Tensor | None, Tensor]:
+    """``(cx, cd, cv)`` with ``P(v) = cx x + cd d + cv v`` for ``y = x + k d``.
+
+    ``P(v) = f gyr[y, -x] v`` by :func:`hypergeo.poincare.gyration`'s closed form written
+    with ``z = y - x = k d`` (c-scaled Gram entries): ``gyr[y, -x] v = v + ag y + bg z``,
+    ``ag = 2h ((L_y + 2 c<y, z>) c<z, v> - c<y, v> c|z|^2)``, ``bg = -2h (L_y c<y, v> +
+    c|y|^2 c<z, v>)``, ``h = 1 / (L_y L_x + c|z|^2)``.
+    """
+    ZX, ZD = k * Q, k * M  # c<z, x>, c<z, d>
+    ZZ = k * ZD  # c|z|^2
+    YY = torch.rsub(Ly, 1.0)  # c|y|^2
+    YZ = ZX + ZZ  # c<y, z>
+    h = torch.addcmul(ZZ, Ly, L).reciprocal_()
+    f = Ly / L
+    if v is d:
+        ZV, YV = ZD, Q + ZD  # c<z, v>, c<y, v>
+    else:
+        QV = _scale_by(_rowdot(x, v, buf, ones), c)
+        ZV = k * _scale_by(_rowdot(d, v, buf, ones), c)
+        YV = QV + ZV
+    nag = torch.addcmul(YV * ZZ, torch.add(Ly, YZ, alpha=2.0), ZV, value=-1.0).mul_(h)  # -ag/2
+    nbg = torch.addcmul(Ly * YV, YY, ZV).mul_(h)  # -bg/2
+    # P(v) = f [v + ag x + (ag + bg) k d]
+    s = nag.add(nbg).mul_(-2.0)  # ag + bg
+    cx = nag.mul_(-2.0).mul_(f)
+    cd = s.mul_(k).mul_(f)
+    if v is d:
+        return cx, None, cd.add_(f)
+    return cx, cd, f
 
 
 _Fallback = tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor | float] | None
