@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import math
 import os
+import statistics
+import time
 from collections.abc import Callable
 
 import geoopt
@@ -197,9 +199,33 @@ def test_step(benchmark, case: str, impl: str) -> None:
         }
 
 
-def _ratio(case: str, a: str, b: str, key: str) -> str:
-    ra, rb = RESULTS.get((case, a)), RESULTS.get((case, b))
-    return f"{ra[key] / rb[key]:.2f}" if ra and rb else "-"
+#: Interleaved rounds per case for the ratio table (load drifts on a shared machine; a round
+#: steps every implementation once, in turn, so all see the same load).
+RACE_ROUNDS = {
+    "small": 300,
+    "table": 20,
+    "dhgc": 300,
+    "dhgc_ball": 300,
+    "resnet18": 8,
+    "sparse": 60,
+}
+
+
+def race(case: str) -> dict[str, tuple[float, float]]:
+    """Interleaved timing of every implementation of a case: ``{impl: (min_ms, median_ms)}``."""
+    steps = {}
+    for impl in IMPLS[case]:
+        step, _ = make_case(case, impl)
+        for _ in range(3):
+            step()
+        steps[impl] = step
+    times: dict[str, list[float]] = {impl: [] for impl in steps}
+    for _ in range(RACE_ROUNDS[case]):
+        for impl, step in steps.items():
+            start = time.perf_counter()
+            step()
+            times[impl].append(time.perf_counter() - start)
+    return {k: (min(v) * 1e3, statistics.median(v) * 1e3) for k, v in times.items()}
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -208,6 +234,8 @@ def _table(pytestconfig: pytest.Config):
     if not RESULTS:
         return
     lines = [
+        "",
+        "pytest-benchmark rounds (each implementation on its own) and per-step memory:",
         "",
         "| case | impl | min (ms) | median (ms) | step peak MiB | state MiB |",
         "|---|---|---:|---:|---:|---:|",
@@ -222,15 +250,23 @@ def _table(pytestconfig: pytest.Config):
                 )
     lines += [
         "",
-        "| case | hypergeo / torch (min, median) | hypergeo / geoopt (min, median) |",
-        "|---|---:|---:|",
+        "Interleaved rounds (ratios of min and of median; < 1: hypergeo is faster):",
+        "",
+        "| case | hypergeo min / median (ms) | vs torch.optim.Adam | vs geoopt |",
+        "|---|---:|---:|---:|",
     ]
     for case in IMPLS:
+        r = race(case)
+        h = r["hypergeo"]
+
+        def ratio(other: str, r=r, h=h) -> str:
+            if other not in r:
+                return "-"
+            return f"{h[0] / r[other][0]:.2f}, {h[1] / r[other][1]:.2f}"
+
         lines.append(
-            f"| {CASE_NAMES[case]} | {_ratio(case, 'hypergeo', 'torch', 'min_ms')}, "
-            f"{_ratio(case, 'hypergeo', 'torch', 'median_ms')} | "
-            f"{_ratio(case, 'hypergeo', 'geoopt', 'min_ms')}, "
-            f"{_ratio(case, 'hypergeo', 'geoopt', 'median_ms')} |"
+            f"| {CASE_NAMES[case]} | {h[0]:.3f} / {h[1]:.3f} | {ratio('torch')} | "
+            f"{ratio('geoopt')} |"
         )
     threads = torch.get_num_threads()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan

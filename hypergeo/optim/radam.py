@@ -174,6 +174,8 @@ class RiemannianAdam(RiemannianOptimizer):
                 max_sqs.append(state["max_exp_avg_sq"])
             steps.append(state["step"])
         beta1, beta2 = group["betas"]
+        # torch >= 2.2 views complex tensors as real pairs when told (as its _init_group does)
+        extra = {"has_complex": True} if any(p.is_complex() for p in params) else {}
         _torch_adam(
             params,
             grads,
@@ -189,6 +191,7 @@ class RiemannianAdam(RiemannianOptimizer):
             weight_decay=group["weight_decay"],
             eps=group["eps"],
             maximize=group["maximize"],
+            **extra,
         )
 
     def _kernel_options(self, group: dict[str, Any], step: float) -> dict[str, Any]:
