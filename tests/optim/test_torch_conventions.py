@@ -220,3 +220,20 @@ def test_fused_path_equals_the_generic_path_in_training(c: float, update: str) -
         outs.append(x.detach().clone())
     torch.testing.assert_close(outs[0], outs[1], rtol=0, atol=1e-13)
     assert (outs[0] - x0).abs().max() > 0.05
+
+
+@pytest.mark.parametrize("opt_cls", [RiemannianAdam, RiemannianSGD])
+def test_flat_manifold_parameters_take_torchs_step(opt_cls) -> None:
+    g = torch.Generator().manual_seed(7)
+    data = torch.randn(5, 3, generator=g, dtype=F64)
+    grads = [torch.randn(5, 3, generator=g, dtype=F64) for _ in range(4)]
+    e = ManifoldParameter(data.clone(), hypergeo.Euclidean())
+    w = torch.nn.Parameter(data.clone())
+    ours = opt_cls([e], lr=0.1, momentum=0.9) if opt_cls is RiemannianSGD else opt_cls([e], lr=0.1)
+    ref_cls = torch.optim.SGD if opt_cls is RiemannianSGD else torch.optim.Adam
+    ref = ref_cls([w], lr=0.1, momentum=0.9) if opt_cls is RiemannianSGD else ref_cls([w], lr=0.1)
+    for grad in grads:
+        e.grad, w.grad = grad.clone(), grad.clone()
+        ours.step()
+        ref.step()
+    assert torch.equal(e.detach(), w.detach())
