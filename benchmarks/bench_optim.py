@@ -133,7 +133,9 @@ def make_case(case: str, impl: str) -> tuple[Callable[[], object], torch.optim.O
             opt = torch.optim.SparseAdam([p], lr=1e-3)
         values = 1e-2 * torch.randn(touched, d, generator=torch.Generator().manual_seed(3))
         # set once: none of the three optimisers mutates a sparse gradient
-        p.grad = torch.sparse_coo_tensor(idx.unsqueeze(0), values, (n, d)).coalesce()
+        p.grad = torch.sparse_coo_tensor(
+            idx.unsqueeze(0), values, (n, d), check_invariants=True
+        ).coalesce()
         return opt.step, opt
     raise ValueError(f"unknown case {case!r}")
 

@@ -151,7 +151,7 @@ def test_fully_sparse_gradient_of_a_ball_parameter_is_refused() -> None:
     x = ManifoldParameter(_table(), hypergeo.PoincareBall(C))
     opt = RiemannianAdam([x], lr=0.1)
     x.grad = torch.sparse_coo_tensor(
-        torch.tensor([[0, 1], [2, 0]]), torch.ones(2, dtype=F64), x.shape
+        torch.tensor([[0, 1], [2, 0]]), torch.ones(2, dtype=F64), x.shape, check_invariants=True
     )
     with pytest.raises(ValueError, match="manifold \\(last\\) axis"):
         opt.step()
