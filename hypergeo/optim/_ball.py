@@ -24,6 +24,8 @@ float64 (``tests/optim``). Rows are ``(R, D)`` contiguous views; ``c`` is a floa
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
+
 import torch
 from torch import Tensor
 
@@ -110,8 +112,15 @@ def _step_rows(
         k = torch.full_like(X, -eta) if scale is None else scale * -eta
         Y = torch.addcmul(X, k, torch.addcmul(Q, k, M, value=0.5), value=2.0)
         sy = Y.clamp_min_(0.0).sqrt_()
-        fallback = _gather_fallback(not float(sy.max()) <= 1.0 - _NEAR_ULPS * eps, sy, x, d, k,
-                                    v, c, lambda: sy > 1.0 - _NEAR_ULPS * eps)
+        fallback = _gather_fallback(
+            not float(sy.max()) <= 1.0 - _NEAR_ULPS * eps,
+            x,
+            d,
+            k,
+            v,
+            c,
+            lambda: sy > 1.0 - _NEAR_ULPS * eps,
+        )
         Am1, B = None, k
         if v is not None:
             Ly = torch.rsub(sy.square(), 1.0).clamp_min_(eps)
@@ -131,9 +140,15 @@ def _step_rows(
         Ly = a * Lw  # 1 - c|y|^2 without cancellation
         bad = not (float(den.min()) >= _MIN_DEN and float(Ly.min()) >= 2 * _NEAR_ULPS * eps)
         fallback = _gather_fallback(
-            bad, None, x, d, None, v, c,
+            bad,
+            x,
+            d,
+            None,
+            v,
+            c,
             lambda: (den < _MIN_DEN) | (Ly < 2 * _NEAR_ULPS * eps) | den.isnan(),
-            eta=eta, scale=scale,
+            eta=eta,
+            scale=scale,
         )
     if v is None:  # x <- x + (A - 1) x + B d
         if Am1 is not None:
@@ -245,13 +260,12 @@ _Fallback = tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor | float] | None
 
 def _gather_fallback(
     any_bad: bool,
-    _sy: Tensor | None,
     x: Tensor,
     d: Tensor,
     k: Tensor | None,
     v: Tensor | None,
     c: Tensor | float,
-    mask: object,
+    mask: Callable[[], Tensor],
     eta: float = 0.0,
     scale: Tensor | None = None,
 ) -> _Fallback:
@@ -259,7 +273,7 @@ def _gather_fallback(
     the flag is two reductions read on the host per chunk, no boolean ``(R, 1)`` ops)."""
     if not any_bad:
         return None
-    idx = mask().view(-1).nonzero().squeeze(1)  # type: ignore[operator]
+    idx = mask().view(-1).nonzero().squeeze(1)
     if k is None:
         u = d[idx] * -eta if scale is None else d[idx] * (scale[idx] * -eta)
     else:
@@ -281,9 +295,7 @@ def _apply_fallback(fallback: _Fallback, x: Tensor, v: Tensor | None, retraction
         v[idx] = torch.where(torch.isfinite(moved).all(dim=-1, keepdim=True), moved, plain)
 
 
-def _signed_grad(
-    g: Tensor, x: Tensor, weight_decay: float, maximize: bool
-) -> tuple[Tensor, float]:
+def _signed_grad(g: Tensor, x: Tensor, weight_decay: float, maximize: bool) -> tuple[Tensor, float]:
     """``(h, sign)`` with ``sign * h = (-g if maximize else g) + weight_decay * x`` (torch's
     order); without weight decay ``h`` is ``g`` itself (no copy) and the sign is folded in."""
     if weight_decay == 0:
@@ -323,7 +335,9 @@ def _rows(buf: Tensor, n: int) -> Tensor:
     return buf if buf.shape[0] == n else buf[:n]
 
 
-def _slices(rows: int, chunk: int, *tensors: Tensor | None):
+def _slices(
+    rows: int, chunk: int, *tensors: Tensor | None
+) -> Iterator[tuple[int, int, tuple[Tensor | None, ...]]]:
     """``(a, b, views)`` for each chunk of rows (the tensors themselves for one chunk)."""
     if chunk >= rows:
         yield 0, rows, tensors
@@ -398,9 +412,7 @@ def _adam_chunk(
         torch.maximum(vmax, v, out=vmax)
         second = vmax
     denom = second.mul(1.0 / bias_correction2).sqrt_().add_(eps)
-    _step_rows(
-        x, m, lr / bias_correction1, denom.reciprocal_(), m, X, L, c, retraction, buf, ones
-    )
+    _step_rows(x, m, lr / bias_correction1, denom.reciprocal_(), m, X, L, c, retraction, buf, ones)
 
 
 def _sgd_chunk(
