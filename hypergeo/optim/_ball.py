@@ -24,6 +24,7 @@ float64 (``tests/optim``). Rows are ``(R, D)`` contiguous views; ``c`` is a floa
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterator
 
 import torch
@@ -60,6 +61,10 @@ _MV_MIN_NUMEL = 1 << 15
 #: formulas: its Gram-entry pieces sum to at most ``(s|x| + s|w|)^2 < 4``, so the relative
 #: error of the denominator stays below ``16 eps``.
 _MIN_DEN = 0.25
+#: Retraction rows with ``s|u|`` above this take the vector formulas (see ``_step_rows``).
+_MAX_RETRACTION_STEP = 0.4
+#: Adam keeps ``m / beta1`` during the step (one pass less) for ``beta1`` at least this.
+_MIN_FOLDED_BETA1 = 1e-3
 #: ... as do rows that land beyond ``s|y| = 1 - 8 eps`` (``L_y < 16 eps``).
 _NEAR_ULPS = 8.0
 #: Bytes of one ``(rows, 1)`` column of a chunk (31 744 float32 rows). The per-row scalars
@@ -95,9 +100,10 @@ def _step_rows(
     retraction: bool,
     buf: Tensor,
     ones: Tensor | None,
+    v_scale: float = 1.0,
 ) -> None:
-    """In place: ``x <- Exp_x(u)`` (or ``project(x + u)``), ``v <- P_{x -> x'}(v)``, with
-    ``u = -eta * scale * d``.
+    """In place: ``x <- Exp_x(u)`` (or ``project(x + u)``), ``v <- v_scale P_{x -> x'}(v)``,
+    with ``u = -eta * scale * d``.
 
     ``x, d, v: (R, D)``; ``scale, X = c|x|^2, L = L_x: (R, 1)``; ``eta >= 0``; ``scale``
     ``None`` means 1. ``v`` may be ``d`` itself (Adam transports the direction it stepped
@@ -112,14 +118,18 @@ def _step_rows(
         k = torch.full_like(X, -eta) if scale is None else scale * -eta
         Y = torch.addcmul(X, k, torch.addcmul(Q, k, M, value=0.5), value=2.0)
         sy = Y.clamp_min_(0.0).sqrt_()
+        # the pieces of c|y|^2 sum to at most (s|x| + s|u|)^2: below 2 for s|u| <= 0.4, so
+        # that s|y| is good to a few eps; longer steps and boundary landings take the vectors
+        su = M.sqrt().mul_(k.abs())
+        near = 1.0 - _NEAR_ULPS * eps
         fallback = _gather_fallback(
-            not float(sy.max()) <= 1.0 - _NEAR_ULPS * eps,
+            not (float(sy.max()) <= near and float(su.max()) <= _MAX_RETRACTION_STEP),
             x,
             d,
             k,
             v,
             c,
-            lambda: sy > 1.0 - _NEAR_ULPS * eps,
+            lambda: (sy > near) | (su > _MAX_RETRACTION_STEP) | sy.isnan(),
         )
         Am1, B = None, k
         if v is not None:
@@ -160,6 +170,9 @@ def _step_rows(
         cx, cd, cv = _transport_retraction(x, d, v, B, X, Q, M, L, Ly, c, buf, ones)
     else:
         cx, cd, cv = _transport_expmap(x, d, v, t, den, X, Q, M, L, Ly, c, buf, ones)
+    if v_scale != 1.0:
+        cx, cv = cx * v_scale, cv * v_scale
+        cd = None if cd is None else cd * v_scale
     # y = x + (A - 1) x + B d into buf, then v (which needs the old x), then x
     if Am1 is None:
         torch.addcmul(x, d, B, out=buf)
@@ -169,7 +182,7 @@ def _step_rows(
     if cd is not None:
         v.addcmul_(d, cd)
     x.copy_(buf)
-    _apply_fallback(fallback, x, v, retraction)
+    _apply_fallback(fallback, x, v, retraction, v_scale)
 
 
 def _transport_expmap(
@@ -282,17 +295,27 @@ def _gather_fallback(
     return idx, x[idx], u, vf, c
 
 
-def _apply_fallback(fallback: _Fallback, x: Tensor, v: Tensor | None, retraction: bool) -> None:
+def _apply_fallback(
+    fallback: _Fallback, x: Tensor, v: Tensor | None, retraction: bool, v_scale: float = 1.0
+) -> None:
     """Overwrite the flagged rows with the generic path's step (:func:`_generic.move`)."""
     if fallback is None:
         return
     idx, xf, u, vf, cf = fallback
     y = P.project(xf + u, c=cf) if retraction else P.expmap(xf, u, c=cf)
+    # poincare.project aims at s|y| = 1 - eps, which a rounding of the rescale (or of the
+    # caller's own s|y|) can put a unit in the last place past 1: aim 4 eps lower instead
+    limit = 1.0 - 4 * torch.finfo(y.dtype).eps
+    sy = torch.linalg.vector_norm(y, dim=-1, keepdim=True).mul_(
+        math.sqrt(cf) if isinstance(cf, float) else cf.sqrt()
+    )
+    y = y * (limit / sy.clamp_min(limit))
     x[idx] = y
     if v is not None and vf is not None:
         moved = P.transp(xf, y, vf, c=cf)
         plain = vf * (P.lambda_x(xf, c=cf, keepdim=True) / P.lambda_x(y, c=cf, keepdim=True))
-        v[idx] = torch.where(torch.isfinite(moved).all(dim=-1, keepdim=True), moved, plain)
+        moved = torch.where(torch.isfinite(moved).all(dim=-1, keepdim=True), moved, plain)
+        v[idx] = moved if v_scale == 1.0 else moved * v_scale
 
 
 def _signed_grad(g: Tensor, x: Tensor, weight_decay: float, maximize: bool) -> tuple[Tensor, float]:
@@ -405,14 +428,22 @@ def _adam_chunk(
     X, L = _prepare(x, c, buf, ones)
     L2 = L.square()  # r = (L_x / 2)^2 g and |r|_x^2 = (L_x / 2)^2 |g|^2
     G = _rowdot(g, g, buf, ones)
-    m.mul_(beta1).addcmul_(g, L2, value=0.25 * sign * (1.0 - beta1))
+    eta = lr / bias_correction1
+    if beta1 >= _MIN_FOLDED_BETA1:
+        # m_new = b1 (m + (1 - b1) / b1 r): keep m~ = m_new / b1 in m (one pass less) and
+        # fold b1 into the step length and the transport's coefficients
+        m.addcmul_(g, L2, value=0.25 * sign * (1.0 - beta1) / beta1)
+        eta, v_scale = eta * beta1, beta1
+    else:
+        m.mul_(beta1).addcmul_(g, L2, value=0.25 * sign * (1.0 - beta1))
+        v_scale = 1.0
     v.mul_(beta2).addcmul_(L2, G, value=0.25 * (1.0 - beta2))
     second = v
     if vmax is not None:
         torch.maximum(vmax, v, out=vmax)
         second = vmax
     denom = second.mul(1.0 / bias_correction2).sqrt_().add_(eps)
-    _step_rows(x, m, lr / bias_correction1, denom.reciprocal_(), m, X, L, c, retraction, buf, ones)
+    _step_rows(x, m, eta, denom.reciprocal_(), m, X, L, c, retraction, buf, ones, v_scale)
 
 
 def _sgd_chunk(

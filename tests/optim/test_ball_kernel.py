@@ -217,7 +217,7 @@ def test_ill_conditioned_rows_take_the_vector_formulas(update: str, monkeypatch)
     # Row 0 sits at s|x| = 0.999. Exponential map: a step of Riemannian length 2 back towards
     # the origin (Moebius denominator ~0.06 < 1/4). Retraction: a step outwards, which the
     # projection clamps. Both are recomputed by hypergeo.poincare's vector formulas; the
-    # other rows are not.
+    # other rows are not (with the exponential map).
     c = 1.0
     x = torch.tensor([[0.999, 0.0], [0.3, 0.1], [0.5, 0.5]], dtype=F64)
     sign = 1.0 if update == "expmap" else -1.0
@@ -235,7 +235,8 @@ def test_ill_conditioned_rows_take_the_vector_formulas(update: str, monkeypatch)
     args = (2.0, 0.0, 0.0, 1e-8, 1.0, 1.0, update)  # Adam with b1 = b2 = 0: |u|_x = lr
     y, m2, _ = _fused_adam(x, g, m, v, c, *args)
     y_ref, m_ref, _ = _generic_adam(hypergeo.PoincareBall(c), x, g, m, v, *args)
-    assert flagged == [[0]]
+    # (the retraction also sends every step longer than s|u| = 0.4 to the vectors)
+    assert flagged == ([[0]] if update == "expmap" else [[0, 1, 2]])
     torch.testing.assert_close(y, y_ref, rtol=0, atol=1e-12)
     torch.testing.assert_close(m2, m_ref, rtol=1e-9, atol=1e-12)
     assert torch.isfinite(m2).all() and bool((y.norm(dim=-1) <= 1).all())
