@@ -93,19 +93,11 @@ class ManifoldParameter(nn.Parameter):
 
 
 def _check_on_manifold(data: Tensor, manifold: Manifold) -> None:
-    """Raise ``ValueError`` if ``data`` is not finite or lies outside the ball."""
-    if not bool(torch.isfinite(data).all()):
-        raise ValueError(f"data must be finite, got non-finite values (shape {tuple(data.shape)})")
-    if manifold.is_flat or data.dim() == 0:
+    """Raise ``ValueError`` unless ``data`` holds finite points of ``manifold`` (its own
+    :meth:`~hypergeo.Manifold.check_point`: on the ball ``sqrt(c)|x| <= 1`` up to rounding;
+    a 0-d tensor is only checked to be finite)."""
+    if data.dim() == 0:
+        if not bool(torch.isfinite(data)):
+            raise ValueError(f"data must be finite, got {float(data)}")
         return
-    c = getattr(manifold, "c", None)
-    if c is None:
-        return
-    with torch.no_grad():
-        radius = float(c.detach().sqrt()) * torch.linalg.vector_norm(data, dim=-1)
-        worst = float(radius.max())
-    if worst >= 1.0:
-        raise ValueError(
-            "data must lie inside the ball sqrt(c)|x| < 1 of "
-            f"{manifold!r}, got sqrt(c)|x| up to {worst:.6g} (shape {tuple(data.shape)})"
-        )
+    manifold.check_point(data.detach(), "data")

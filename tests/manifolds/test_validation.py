@@ -255,10 +255,11 @@ def test_layers_check_their_input_once(monkeypatch: pytest.MonkeyPatch) -> None:
         calls.append(name)
         return original(self, x, name)
 
-    monkeypatch.setattr(hypergeo.PoincareBall, "check_point", counting)
     x = ball.expmap0(0.3 * torch.randn(2, 20, 3))
-    hypergeo.nn.DHGC(3, 8, 4, ball)(x)
+    dhgc, linear = hypergeo.nn.DHGC(3, 8, 4, ball), hypergeo.nn.MobiusLinear(3, 5, ball)
+    monkeypatch.setattr(hypergeo.PoincareBall, "check_point", counting)
+    dhgc(x)
     assert calls == ["x"]
     calls.clear()
-    hypergeo.nn.MobiusLinear(3, 5, ball)(x)
+    linear(x)
     assert calls == ["x"]

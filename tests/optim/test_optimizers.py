@@ -296,7 +296,7 @@ def test_manifold_parameter_survives_copies() -> None:
 
 def test_bad_arguments_raise() -> None:
     ball = hypergeo.PoincareBall(c=1.0)
-    with pytest.raises(ValueError, match="inside the ball"):
+    with pytest.raises(ValueError, match="data must lie on the Poincaré ball"):
         ManifoldParameter(torch.tensor([[0.8, 0.8]]), ball)
     with pytest.raises(ValueError, match="manifold must be"):
         ManifoldParameter(torch.zeros(2), "ball")  # type: ignore[arg-type]
