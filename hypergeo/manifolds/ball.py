@@ -2,23 +2,17 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
-import torch.nn.functional as F
-from torch import Tensor, nn
+from torch import Tensor
 
 from . import poincare as P
 from . import validation as V
-from .base import Manifold
+from .base import GyrovectorSpace, HyperbolicManifold, _size, inverse_softplus
+
+__all__ = ["PoincareBall", "inverse_softplus"]
 
 
-def inverse_softplus(c: float) -> float:
-    """``softplus^{-1}(c) = c + log(-expm1(-c))``, exact for small and large ``c``."""
-    return c + math.log(-math.expm1(-c))
-
-
-class PoincareBall(Manifold):
+class PoincareBall(HyperbolicManifold, GyrovectorSpace):
     r"""The Poincaré ball ``{x : c|x|^2 < 1}`` of curvature ``-c`` (radius ``1/sqrt(c)``).
 
     Args:
@@ -40,38 +34,7 @@ class PoincareBall(Manifold):
         1.0
     """
 
-    def __init__(self, c: float | Tensor = 1.0, learnable: bool = False) -> None:
-        super().__init__()
-        P.check_curvature(c)
-        value = float(c)
-        self.learnable = bool(learnable)
-        if self.learnable:
-            self.raw_c = nn.Parameter(torch.tensor(inverse_softplus(value)))
-            self._c_value: float | None = None
-        else:
-            self.register_parameter("raw_c", None)
-            self._c_value = value
-
-    @property
-    def c(self) -> Tensor:
-        """The curvature magnitude ``c > 0`` as a tensor (differentiable if learnable)."""
-        if self.raw_c is not None:
-            return F.softplus(self.raw_c)
-        return torch.tensor(self._c_value, dtype=torch.get_default_dtype())
-
-    def _curv(self, like: Tensor) -> Tensor:
-        if self.raw_c is not None:
-            return F.softplus(self.raw_c).to(dtype=like.dtype, device=like.device)
-        return torch.tensor(self._c_value, dtype=like.dtype, device=like.device)
-
-    def extra_repr(self) -> str:
-        value = float(self.c.detach()) if self.learnable else self._c_value
-        return f"c={value:.4g}, learnable={self.learnable}"
-
-    def _sqrt_c(self) -> Tensor | float:
-        if self.raw_c is not None:
-            return F.softplus(self.raw_c.detach()).sqrt()
-        return math.sqrt(self._c_value)
+    _space = "the ball"
 
     def check_point(self, x: Tensor, name: str = "x") -> Tensor:
         """Raise ``ValueError`` naming ``name`` unless ``x: (..., D)`` is finite and
@@ -216,3 +179,34 @@ class PoincareBall(Manifold):
         P._check_point_sets(x, y, "x", "y")
         self._points((x, "x"), (y, "y"))
         return P._cdist(x, y, self._curv(x))
+
+    # --- the rest of the Riemannian core ---------------------------------------------------
+
+    def proju(self, x: Tensor, v: Tensor) -> Tensor:
+        """The identity: every vector of ``R^D`` is tangent to the ball (``(..., D)``)."""
+        P._check_pair(x, v, "x", "v")
+        self._points((x, "x"))
+        self._vectors((v, "v"))
+        return v.expand(torch.broadcast_shapes(x.shape, v.shape))
+
+    def origin(
+        self, *size: int, dtype: torch.dtype | None = None, device: torch.device | None = None
+    ) -> Tensor:
+        """The centre of the ball, zeros of shape ``size = (..., D)``."""
+        return torch.zeros(_size(size), dtype=dtype, device=device)
+
+    def dist0(self, x: Tensor, keepdim: bool = False) -> Tensor:
+        """``2/s artanh(s|x|)``; see :func:`hypergeo.poincare.dist0`."""
+        P._check_point(x, "x")
+        self._points((x, "x"))
+        return P._dist0(x, self._curv(x), keepdim)
+
+    def transp0back(self, x: Tensor, u: Tensor) -> Tensor:
+        """Parallel transport ``x -> 0``; see :func:`hypergeo.poincare.transp0back`."""
+        P._check_pair(x, u, "x", "u")
+        self._points((x, "x"))
+        self._vectors((u, "u"))
+        return P._transp0back(x, u, self._curv(x))
+
+    def _origin_tangent(self, g: Tensor) -> Tensor:
+        return g / 2  # the metric at the origin is lambda_0^2 = 4 times the Euclidean one

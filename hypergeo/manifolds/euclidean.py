@@ -7,10 +7,10 @@ from torch import Tensor
 
 from . import poincare as P
 from . import validation as V
-from .base import Manifold
+from .base import GyrovectorSpace, Manifold, _size
 
 
-class Euclidean(Manifold):
+class Euclidean(Manifold, GyrovectorSpace):
     r"""Flat ``R^D`` with the method names of :class:`~hypergeo.PoincareBall`.
 
     ``mobius_add = +``, ``mobius_scalar_mul = *``, ``mobius_matvec = M x``,
@@ -171,3 +171,27 @@ class Euclidean(Manifold):
         P._check_point_sets(x, y, "x", "y")
         self._points((x, "x"), (y, "y"))
         return P._pairwise_diff_norm(x, y)
+
+    def proju(self, x: Tensor, v: Tensor) -> Tensor:
+        """The identity (every vector is tangent); ``(..., D)``."""
+        P._check_pair(x, v, "x", "v")
+        self._points((x, "x"), (v, "v"))
+        return v.expand(torch.broadcast_shapes(x.shape, v.shape))
+
+    def origin(
+        self, *size: int, dtype: torch.dtype | None = None, device: torch.device | None = None
+    ) -> Tensor:
+        """Zeros of shape ``size = (..., D)``."""
+        return torch.zeros(_size(size), dtype=dtype, device=device)
+
+    def dist0(self, x: Tensor, keepdim: bool = False) -> Tensor:
+        """``|x|``; ``(..., D) -> (...)``."""
+        P._check_point(x, "x")
+        self._points((x, "x"))
+        return torch.linalg.vector_norm(x, dim=-1, keepdim=keepdim)
+
+    def transp0back(self, x: Tensor, u: Tensor) -> Tensor:
+        """``u`` (the identity)."""
+        P._check_pair(x, u, "x", "u")
+        self._points((x, "x"), (u, "u"))
+        return u.expand(torch.broadcast_shapes(x.shape, u.shape))

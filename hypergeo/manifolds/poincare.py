@@ -37,6 +37,7 @@ from . import validation as V
 __all__ = [
     "cdist",
     "dist",
+    "dist0",
     "egrad2rgrad",
     "einstein_midpoint",
     "expmap",
@@ -55,6 +56,7 @@ __all__ = [
     "project",
     "transp",
     "transp0",
+    "transp0back",
 ]
 
 Curvature = float | Tensor
@@ -65,8 +67,9 @@ Curvature = float | Tensor
 # --------------------------------------------------------------------------------------------
 
 
-def check_curvature(c: Curvature, name: str = "c") -> None:
-    """Raise ``ValueError`` unless ``c`` is a finite positive number or tensor of them."""
+def check_curvature(c: Curvature, name: str = "c", space: str = "the ball") -> None:
+    """Raise ``ValueError`` unless ``c`` is a finite positive number or tensor of them
+    (``space`` names the model in the message: ``the ball``, ``the hyperboloid``)."""
     if isinstance(c, Tensor):
         if not c.is_floating_point():
             raise ValueError(f"{name} must be a floating-point tensor, got dtype {c.dtype}")
@@ -75,13 +78,13 @@ def check_curvature(c: Curvature, name: str = "c") -> None:
         bad = ~(torch.isfinite(c) & (c > 0))
         if bool(bad.any()):
             raise ValueError(
-                f"{name} must be finite and > 0 (the ball of curvature -{name}), got "
+                f"{name} must be finite and > 0 ({space} of curvature -{name}), got "
                 f"{c.detach().flatten()[:4].tolist()} (shape {tuple(c.shape)})"
             )
     elif isinstance(c, Real) and not isinstance(c, bool):
         if not (math.isfinite(float(c)) and c > 0):
             raise ValueError(
-                f"{name} must be finite and > 0 (the ball of curvature -{name}), got {c!r}"
+                f"{name} must be finite and > 0 ({space} of curvature -{name}), got {c!r}"
             )
     else:
         raise ValueError(f"{name} must be a positive float or tensor, got {type(c).__name__}")
@@ -332,6 +335,17 @@ def _transp(x: Tensor, y: Tensor, v: Tensor, c: Tensor) -> Tensor:
 
 def _transp0(y: Tensor, u: Tensor, c: Tensor) -> Tensor:
     return u * _conformal(y, c.sqrt())
+
+
+def _transp0back(x: Tensor, u: Tensor, c: Tensor) -> Tensor:
+    return u / _conformal(x, c.sqrt())
+
+
+def _dist0(x: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
+    sqrt_c = c.sqrt()
+    # the unclamped norm: dist0(0) = 0 with a zero (sub)gradient
+    d = 2.0 / sqrt_c * _artanh(sqrt_c * torch.linalg.vector_norm(x, dim=-1, keepdim=True))
+    return d if keepdim else d.squeeze(-1)
 
 
 def _egrad2rgrad(x: Tensor, g: Tensor, c: Tensor) -> Tensor:
@@ -590,6 +604,29 @@ def transp0(y: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
     _on_ball(c, (y, "y"))
     _finite((u, "u"))
     return _transp0(y, u, cc)
+
+
+def transp0back(x: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
+    r"""Parallel transport from ``x`` to the origin: ``P(u) = u lambda_x / lambda_0 = u / L_x``.
+
+    ``x, u: (..., D) -> (..., D)``; the inverse of :func:`transp0`.
+    """
+    _check_pair(x, u, "x", "u")
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    _finite((u, "u"))
+    return _transp0back(x, u, cc)
+
+
+def dist0(x: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
+    r"""Distance to the origin ``d(0, x) = 2/s artanh(s|x|)``.
+
+    ``x: (..., D) -> (...)`` (``(..., 1)`` with ``keepdim``); finite on the boundary.
+    """
+    _check_point(x, "x")
+    cc = _c(c, x)
+    _on_ball(c, (x, "x"))
+    return _dist0(x, cc, keepdim)
 
 
 def egrad2rgrad(x: Tensor, g: Tensor, *, c: Curvature) -> Tensor:
