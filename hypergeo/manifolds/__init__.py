@@ -1,8 +1,19 @@
-"""Manifolds: the functional Poincaré-ball core and the manifold objects layers take."""
+"""Manifolds: the functional cores (Poincaré ball, hyperboloid) and the manifold objects
+layers take (the Riemannian core :class:`Manifold`, the ball's :class:`GyrovectorSpace` mixin)."""
 
-from . import poincare
+from . import lorentz, poincare
 from .ball import PoincareBall
-from .base import Manifold
+from .base import GyrovectorSpace, HyperbolicManifold, Manifold
 from .euclidean import Euclidean
+from .hyperboloid import Lorentz
 
-__all__ = ["Euclidean", "Manifold", "PoincareBall", "poincare"]
+__all__ = [
+    "Euclidean",
+    "GyrovectorSpace",
+    "HyperbolicManifold",
+    "Lorentz",
+    "Manifold",
+    "PoincareBall",
+    "lorentz",
+    "poincare",
+]

@@ -152,3 +152,105 @@ def check_ball(
         f"{worst:.6g} (limit {limit:.8g}) in a tensor of shape {_shape(x)}"
         + (hint or "; map Euclidean features onto the ball with manifold.expmap0(v)")
     )
+
+
+# --------------------------------------------------------------------------------------------
+# the hyperboloid
+# --------------------------------------------------------------------------------------------
+
+
+def spatial_limit(dtype: torch.dtype) -> float:
+    """``K = sqrt(finfo.max) / 8``: the largest ``max(1, sqrt(c)) |x_1:|`` of a representable
+    hyperboloid point (squares and sums of a few squares of its coordinates stay finite)."""
+    return math.sqrt(torch.finfo(dtype).max) / 8.0
+
+
+def check_hyperboloid(
+    x: Tensor, sqrt_c: Tensor | float, name: str, hint: str = "", force: bool = False
+) -> None:
+    """Raise ``ValueError`` unless every row of ``x: (..., D+1)`` is a finite point of the upper
+    sheet of the hyperboloid ``-x0^2 + |x_1:|^2 = -1/c`` (time coordinate first).
+
+    The test is ``|x0 - t| <= tol t`` with ``t = sqrt(1/c + |x_1:|^2)`` and
+    ``tol = radius_tolerance(dtype, D + 1)`` (rounding of coordinates put on the hyperboloid in
+    that dtype), so ``x0 <= 0`` (the lower sheet, or the origin of ``R^{D+1}``) is always
+    refused; and ``max(1, sqrt(c)) |x_1:| <= spatial_limit(dtype)`` (the representable range).
+    ``sqrt_c``: a float or a tensor broadcastable to ``(..., 1)``. Skipped when value checks
+    are off (:func:`active`) unless ``force``.
+    """
+    if not (force or active()) or x.numel() == 0:
+        return
+    work = torch.float32 if torch.finfo(x.dtype).bits < 32 else x.dtype
+    xd = x.detach().to(work)
+    s = sqrt_c.detach().to(work) if isinstance(sqrt_c, Tensor) else float(sqrt_c)
+    n = torch.linalg.vector_norm(xd[..., 1:], dim=-1, keepdim=True)
+    R = 1.0 / s
+    t = torch.hypot(torch.as_tensor(R, dtype=work, device=x.device).expand_as(n), n)
+    dev = (xd[..., :1] - t).abs() / t
+    scale = s.clamp(min=1.0) if isinstance(s, Tensor) else max(1.0, s)
+    size = n * scale / spatial_limit(work)
+    worst_dev, worst_size = (float(v) for v in torch.stack([dev.amax(), size.amax()]))
+    tol = radius_tolerance(x.dtype, x.shape[-1])
+    if worst_dev <= tol and worst_size <= 1.0 + tol:
+        return
+    if not bool(torch.isfinite(x).all()):
+        _raise_non_finite(x, name, "points of the hyperboloid")
+    if math.isnan(worst_dev) or math.isnan(worst_size):
+        raise ValueError(f"the curvature must be finite to check {name}")
+    if worst_dev > tol:
+        lower = bool((xd[..., 0] <= 0).any())
+        raise ValueError(
+            f"{name} must lie on the hyperboloid -x0^2 + |x_1:|^2 = -1/c with x0 > 0 (time "
+            f"coordinate first), got a relative deviation |x0 - sqrt(1/c + |x_1:|^2)| / "
+            f"sqrt(1/c + |x_1:|^2) up to {worst_dev:.6g} (limit {tol:.3g})"
+            + (" with x0 <= 0 in some rows" if lower else "")
+            + f" in a tensor of shape {_shape(x)}"
+            + (
+                hint
+                or "; map Euclidean features onto the hyperboloid with manifold.expmap0(v) "
+                "(v with v0 = 0) or recompute x0 with manifold.project(x)"
+            )
+        )
+    raise ValueError(
+        f"{name} lies beyond the largest hyperboloid radius representable in {x.dtype}: "
+        f"max(1, sqrt(c))|x_1:| up to {worst_size * spatial_limit(work):.6g} (limit "
+        f"{spatial_limit(work):.6g}, where squares of the coordinates would overflow) in a "
+        f"tensor of shape {_shape(x)}"
+    )
+
+
+def check_tangent_lorentz(
+    x: Tensor, u: Tensor, sqrt_c: Tensor | float, name: str, at: str, force: bool = False
+) -> None:
+    """Raise ``ValueError`` unless ``u`` is finite and tangent to the hyperboloid at ``x``.
+
+    ``x, u: (..., D+1)`` (broadcast). The test is ``|<x, u>_L| <= tol |x| |u|`` (Euclidean
+    norms on the right: the rounding bound of the Minkowski product) with
+    ``tol = radius_tolerance(dtype, D + 1)``; ``x0`` is taken as ``sqrt(1/c + |x_1:|^2)``, as
+    every hypergeo.lorentz op reads it. ``at`` names the base point in the message.
+    """
+    if not (force or active()) or u.numel() == 0:
+        return
+    check_finite(u, name, "tangent vectors", force=True)
+    work = torch.float32 if torch.finfo(u.dtype).bits < 32 else u.dtype
+    xd, ud = x.detach().to(work), u.detach().to(work)
+    s = sqrt_c.detach().to(work) if isinstance(sqrt_c, Tensor) else float(sqrt_c)
+    xs, us = xd[..., 1:], ud[..., 1:]
+    n = torch.linalg.vector_norm(xs, dim=-1, keepdim=True)
+    x0 = torch.hypot(torch.as_tensor(1.0 / s, dtype=work, device=x.device).expand_as(n), n)
+    mink = (xs * us).sum(dim=-1, keepdim=True) - x0 * ud[..., :1]
+    scale = torch.hypot(x0, n) * torch.linalg.vector_norm(ud, dim=-1, keepdim=True)
+    rel = mink.abs() / scale.clamp_min(torch.finfo(work).tiny)
+    worst = float(rel.amax())
+    tol = radius_tolerance(u.dtype, u.shape[-1])
+    if worst <= tol:
+        return
+    if at == "the origin":
+        what, measure, base = f"{name}[..., 0] = 0", f"|{name}[..., 0]| / |{name}|", "origin"
+    else:
+        what, measure, base = f"<{at}, {name}>_L = 0", f"|<{at}, {name}>_L| / (|{at}| |{name}|)", at
+    raise ValueError(
+        f"{name} must be tangent to the hyperboloid at {at} ({what}), got {measure} up to "
+        f"{worst:.6g} (limit {tol:.3g}) in a tensor of shape {_shape(u)}; project it with "
+        f"manifold.proju({base}, {name})"
+    )

@@ -149,3 +149,104 @@ def evaluate(fn: Callable[..., Vec | mpf], *rows: Tensor, c: float) -> Tensor:
         res = fn(*[vec(p) for p in parts], mpf(c))
         out.append([float(t) for t in res] if isinstance(res, list) else float(res))
     return torch.tensor(out, dtype=torch.float64)
+
+
+# --------------------------------------------------------------------------------------------
+# the hyperboloid (textbook formulas: Minkowski products, arcosh, Law et al. 2019)
+# --------------------------------------------------------------------------------------------
+# A point row (x0, x_1:) is read as hypergeo reads it: x0 := sqrt(1/c + |x_1:|^2) in mpmath
+# (the given x0 only has to agree to rounding); a tangent vector u at x likewise has
+# u0 := <x_1:, u_1:> / x0. Every other formula is the textbook one, in 50 digits.
+
+
+def minkowski(u: Vec, v: Vec) -> mpf:
+    """``<u, v>_L = -u0 v0 + <u_1:, v_1:>``."""
+    return -u[0] * v[0] + dot(u[1:], v[1:])
+
+
+def lorentz_point(x: Vec, c: mpf) -> Vec:
+    """``x`` with its time coordinate recomputed from the spatial part."""
+    return [mpmath.sqrt(1 / c + sq(x[1:]))] + list(x[1:])
+
+
+def lorentz_tangent(x: Vec, u: Vec, c: mpf) -> Vec:
+    """``u`` made tangent at ``x`` by ``u0 = <x_1:, u_1:> / x0``."""
+    x = lorentz_point(x, c)
+    return [dot(x[1:], u[1:]) / x[0]] + list(u[1:])
+
+
+def lorentz_dist(x: Vec, y: Vec, c: mpf) -> mpf:
+    x, y = lorentz_point(x, c), lorentz_point(y, c)
+    return mpmath.acosh(-c * minkowski(x, y)) / mpmath.sqrt(c)
+
+
+def lorentz_dist0(x: Vec, c: mpf) -> mpf:
+    return lorentz_dist(x, [1 / mpmath.sqrt(c)] + [mpf(0)] * (len(x) - 1), c)
+
+
+def lorentz_norm(x: Vec, u: Vec, c: mpf) -> mpf:
+    u = lorentz_tangent(x, u, c)
+    return mpmath.sqrt(minkowski(u, u))
+
+
+def lorentz_inner(x: Vec, u: Vec, v: Vec, c: mpf) -> mpf:
+    return minkowski(lorentz_tangent(x, u, c), lorentz_tangent(x, v, c))
+
+
+def lorentz_expmap(x: Vec, u: Vec, c: mpf) -> Vec:
+    x, u = lorentz_point(x, c), lorentz_tangent(x, u, c)
+    s, n = mpmath.sqrt(c), mpmath.sqrt(minkowski(u, u))
+    if not n:
+        return x
+    return lin(mpmath.cosh(s * n), x, mpmath.sinh(s * n) / (s * n), u)
+
+
+def lorentz_expmap0(u: Vec, c: mpf) -> Vec:
+    return lorentz_expmap([1 / mpmath.sqrt(c)] + [mpf(0)] * (len(u) - 1), u, c)
+
+
+def lorentz_logmap(x: Vec, y: Vec, c: mpf) -> Vec:
+    x, y = lorentz_point(x, c), lorentz_point(y, c)
+    w = lin(mpf(1), y, c * minkowski(x, y), x)  # y + c <x, y> x: the projection onto T_x
+    n = mpmath.sqrt(minkowski(w, w))
+    if not n:
+        return [mpf(0)] * len(x)
+    return lin(lorentz_dist(x, y, c) / n, w)
+
+
+def lorentz_logmap0(y: Vec, c: mpf) -> Vec:
+    return lorentz_logmap([1 / mpmath.sqrt(c)] + [mpf(0)] * (len(y) - 1), y, c)
+
+
+def lorentz_transp(x: Vec, y: Vec, v: Vec, c: mpf) -> Vec:
+    """``v + <y, v>_L / (1/c - <x, y>_L) (x + y)``."""
+    v = lorentz_tangent(x, v, c)
+    x, y = lorentz_point(x, c), lorentz_point(y, c)
+    coef = minkowski(y, v) / (1 / c - minkowski(x, y))
+    return lin(mpf(1), v, coef, lin(mpf(1), x, mpf(1), y))
+
+
+def lorentz_proju(x: Vec, v: Vec, c: mpf) -> Vec:
+    x = lorentz_point(x, c)
+    return lin(mpf(1), v, c * minkowski(x, v), x)
+
+
+def lorentz_egrad2rgrad(x: Vec, g: Vec, c: mpf) -> Vec:
+    return lorentz_proju(x, [-g[0]] + list(g[1:]), c)
+
+
+def lorentz_centroid(xs: Sequence[Vec], ws: Sequence[mpf], c: mpf) -> Vec:
+    """``z / (sqrt(c) sqrt(-<z, z>_L))``, ``z = sum w_i x_i`` (Law et al. 2019)."""
+    pts = [lorentz_point(x, c) for x in xs]
+    z = [mpmath.fsum(w * p[i] for w, p in zip(ws, pts, strict=True)) for i in range(len(pts[0]))]
+    return lin(1 / (mpmath.sqrt(c) * mpmath.sqrt(-minkowski(z, z))), z)
+
+
+def lorentz_to_poincare(x: Vec, c: mpf) -> Vec:
+    x = lorentz_point(x, c)
+    return lin(1 / (1 + mpmath.sqrt(c) * x[0]), x[1:])
+
+
+def poincare_to_lorentz(p: Vec, c: mpf) -> Vec:
+    p2 = sq(p)
+    return [(1 + c * p2) / (mpmath.sqrt(c) * (1 - c * p2))] + lin(2 / (1 - c * p2), p)

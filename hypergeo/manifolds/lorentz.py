@@ -1,0 +1,773 @@
+r"""Functional operations on the hyperboloid (Lorentz) model (``hypergeo.lorentz``).
+
+Curvature convention: ``c > 0`` names the hyperboloid of sectional curvature ``-c``,
+
+    ``H_c^D = {x in R^{D+1} : <x, x>_L = -1/c, x0 > 0}``,  ``<u, v>_L = -u0 v0 + <u_1:, v_1:>``,
+
+with the **time coordinate first**, as geoopt and HGCN. (geoopt's ``Lorentz(k)`` is the
+hyperboloid ``<x, x>_L = -k``, i.e. ``k = 1/c``.) Every public function takes ``c``
+keyword-only, as a positive float or a tensor broadcastable to ``(..., 1)``. Points and tangent
+vectors are ``(..., D+1)``, the manifold axis last; leading axes broadcast.
+
+Notation: ``s = sqrt(c)``, ``R = 1/s``; for a point, ``x_s = x_1:`` (the spatial part),
+``n_x = |x_s|``, ``S_x = s n_x = sinh(s d(o, x))``, ``C_x = sqrt(1 + S_x^2) = s x0``; the
+origin is ``o = (R, 0, ..., 0)``.
+
+**A point is read from its spatial part.** ``x0 = sqrt(1/c + |x_s|^2)`` is determined by
+``x_s``; every op recomputes it (the given ``x0`` is only checked, to rounding, by the value
+checks), and every point it returns has ``x0`` computed that way. Tangent vectors likewise:
+``u`` is tangent at ``x`` iff ``u0 = <x_s, u_s> / x0``, and ops read ``u_s`` only. This removes
+the ``cosh^2`` amplification of the rounding of ``x0`` from every Minkowski product of points
+far from the origin (see ``docs/numerics.md``).
+
+Numerics: distances come from ``sinh^2(s d / 2) = sinh^2(s (r_x - r_y) / 2) + S_x S_y
+sin^2(theta / 2)`` (``r`` the distances to the origin, ``theta`` the angle between ``x_s`` and
+``y_s``: the hyperbolic law of cosines written as a sum of non-negative terms), evaluated from
+``<x_s - y_s, x_s + y_s> = n_x^2 - n_y^2`` and ``sqrt(n_y/n_x) x_s - sqrt(n_x/n_y) y_s``, so
+close pairs have no ``arcosh(1 + tiny)`` cancellation and far pairs no ``-x0 y0 + <x_s, y_s>``
+cancellation; ``logmap`` and ``transp`` reuse the same half-chord ``m = sinh(s d / 2)``; the
+centroid is the Lorentzian centroid evaluated as a sum of non-negative terms. Radii are
+clamped to the representable range ``max(1, s)|x_s| <= sqrt(finfo.max) / 8`` (``s d(o, x)``
+up to 43 in float32, 354 in float64), so huge tangent vectors give finite points.
+
+Each public function validates ``c``, the shapes and (when value checks are on) the values,
+then calls a private kernel; :class:`~hypergeo.Lorentz` calls the kernels with its own
+curvature.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+from . import poincare as P
+from . import validation as V
+
+__all__ = [
+    "cdist",
+    "centroid",
+    "dist",
+    "dist0",
+    "egrad2rgrad",
+    "expmap",
+    "expmap0",
+    "inner",
+    "logmap",
+    "logmap0",
+    "lorentz_to_poincare",
+    "minkowski_inner",
+    "norm",
+    "origin",
+    "poincare_to_lorentz",
+    "project",
+    "proju",
+    "random_normal",
+    "random_tangent",
+    "transp",
+    "transp0",
+    "transp0back",
+]
+
+Curvature = float | Tensor
+
+
+# --------------------------------------------------------------------------------------------
+# validation
+# --------------------------------------------------------------------------------------------
+
+
+def _c(c: Curvature, like: Tensor) -> Tensor:
+    """Validate ``c`` and return it as a tensor of ``like``'s dtype and device."""
+    P.check_curvature(c, space="the hyperboloid")
+    return torch.as_tensor(c, dtype=like.dtype, device=like.device)
+
+
+def _check_point(x: Tensor, name: str) -> None:
+    """Structure of a hyperboloid point or ambient vector: a float tensor ``(..., D+1)``, D >= 1."""
+    P._check_point(x, name)
+    if x.shape[-1] < 2:
+        raise ValueError(
+            f"{name} must have shape (..., D+1) with D >= 1 (the time coordinate first), got "
+            f"shape {tuple(x.shape)}"
+        )
+
+
+def _check_pair(x: Tensor, y: Tensor, xn: str, yn: str) -> None:
+    _check_point(x, xn)
+    _check_point(y, yn)
+    P._check_pair(x, y, xn, yn)
+
+
+def _on_hyperboloid(c: Curvature, *named: tuple[Tensor, str]) -> None:
+    """Value checks: each ``(tensor, name)`` finite and on the hyperboloid of curvature -c."""
+    if V.active():
+        s = P._sqrt_c(c)
+        for t, name in named:
+            V.check_hyperboloid(t, s, name)
+
+
+def _tangent(c: Curvature, x: Tensor | None, u: Tensor, name: str, at: str) -> None:
+    """Value checks: ``u`` finite and tangent at ``x`` (``None``: at the origin)."""
+    if V.active():
+        if x is None:
+            x = _origin_like(u, torch.as_tensor(c, dtype=u.dtype, device=u.device).rsqrt())
+            at = "the origin"
+        V.check_tangent_lorentz(x, u, P._sqrt_c(c), name, at)
+
+
+def _finite(*named: tuple[Tensor, str]) -> None:
+    for t, name in named:
+        V.check_finite(t, name, "ambient vectors")
+
+
+# --------------------------------------------------------------------------------------------
+# elementary pieces
+# --------------------------------------------------------------------------------------------
+
+
+def _vn(x: Tensor) -> Tensor:
+    """``|x|`` over the last axis, keepdim, unclamped (zero subgradient at 0)."""
+    return torch.linalg.vector_norm(x, dim=-1, keepdim=True)
+
+
+def _safe_norm(x: Tensor) -> Tensor:
+    """``|x|`` (keepdim, unclamped) without overflow for huge ambient or tangent inputs: the
+    squares are summed in float64 for lower precisions; in float64 rows whose sum of squares
+    overflows are rescaled by their largest entry (``torch.linalg.vector_norm`` does not)."""
+    if x.dtype != torch.float64 and x.device.type != "mps":
+        n = torch.linalg.vector_norm(x, dim=-1, keepdim=True, dtype=torch.float64)
+        return n.clamp(max=torch.finfo(x.dtype).max).to(x.dtype)
+    n = _vn(x)
+    top = x.abs().amax(dim=-1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
+    return torch.where(torch.isinf(n), top * _vn(x / top), n)
+
+
+def _dot(x: Tensor, y: Tensor) -> Tensor:
+    return (x * y).sum(dim=-1, keepdim=True)
+
+
+def _cosh_r(n: Tensor, s: Tensor) -> Tensor:
+    """``C = sqrt(1 + (s n)^2) = s x0`` for a spatial norm ``n`` (keepdim)."""
+    sn = s * n
+    return torch.sqrt(1.0 + sn * sn)
+
+
+def _limit(R: Tensor, dtype: torch.dtype) -> Tensor:
+    """Largest spatial norm ``|x_s|`` of a representable point: ``K min(1, R)``."""
+    return V.spatial_limit(dtype) * R.clamp(max=1.0)
+
+
+def _max_rho(s: Tensor, dtype: torch.dtype) -> Tensor:
+    """Largest ``s d(o, x)`` of a representable point: ``asinh(K min(1, s))``."""
+    return torch.asinh(V.spatial_limit(dtype) * s.clamp(max=1.0))
+
+
+def _with_time(xs: Tensor, R: Tensor) -> Tensor:
+    """The point with spatial part ``xs`` (clamped to the representable range) and
+    ``x0 = sqrt(R^2 + |xs|^2)``; ``(..., D) -> (..., D+1)``."""
+    n = _safe_norm(xs)
+    lim = _limit(R, xs.dtype)
+    # lim / max(n, lim) is exactly 1 inside, with a zero gradient (as poincare._project)
+    scale = lim / n.clamp_min(lim)
+    xs = xs * scale
+    return torch.cat([torch.hypot(R.expand_as(n), n * scale), xs], dim=-1)
+
+
+def _tangent_at(xs: Tensor, x0: Tensor, us: Tensor) -> Tensor:
+    """The tangent vector at ``(x0, xs)`` with spatial part ``us``: ``u0 = <xs, us> / x0``."""
+    return torch.cat([_dot(xs, us) / x0, us], dim=-1)
+
+
+def _origin_like(u: Tensor, R: Tensor) -> Tensor:
+    o = torch.zeros_like(u)
+    o[..., :1] = R
+    return o
+
+
+class _Pair(NamedTuple):
+    """Shared pieces of a pair of points (keepdim ``(..., 1)`` each)."""
+
+    m: Tensor  # sinh(s d / 2), the half-chord: |x - y|_L = 2 R m
+    nx: Tensor
+    ny: Tensor
+    Cx: Tensor  # s x0
+    Cy: Tensor  # s y0
+    dd: Tensor  # <x_s - y_s, x_s + y_s> = n_x^2 - n_y^2
+
+
+def _pair(xs: Tensor, ys: Tensor, s: Tensor) -> _Pair:
+    r"""``m = sinh(s d(x, y) / 2)`` without cancellation, from the spatial parts.
+
+    ``m^2 = sinh^2(a / 2) + S_x S_y sin^2(theta / 2)`` with ``sinh(a) = sinh(s (r_x - r_y))
+    = s (n_x^2 - n_y^2) / (n_x C_y + n_y C_x)`` and ``S_x S_y sin^2(theta/2) = (s^2/4)
+    |sqrt(n_y/n_x) x_s - sqrt(n_x/n_y) y_s|^2``: two non-negative terms. ``m`` is the norm of
+    ``(sinh(a/2), (s/2) w)``, so ``m = 0`` (coincident points) has a zero gradient, and with the
+    norms floored at ``sqrt(finfo.tiny)`` the gradient at the origin is the exact one.
+    """
+    f = P._tiny(xs.dtype)
+    nx, ny = _vn(xs), _vn(ys)
+    Cx, Cy = _cosh_r(nx, s), _cosh_r(ny, s)
+    delta = xs - ys  # exact for close points (Sterbenz)
+    dd = _dot(delta, xs + ys)
+    sh = s * dd / (nx * Cy + ny * Cx).clamp_min(f)  # sinh(s (r_x - r_y))
+    t1 = sh / torch.sqrt(2.0 * (1.0 + torch.sqrt(1.0 + sh * sh)))  # sinh(s (r_x - r_y) / 2)
+    # w = sqrt(n_y/n_x) x_s - sqrt(n_x/n_y) y_s. For radii within 3x of each other it is
+    # evaluated as delta + (sqrt(n_y/n_x) - 1) x_s + (1 - sqrt(n_x/n_y)) y_s with the small
+    # coefficients from n_y - n_x = -dd / (n_x + n_y): its rounding is then far below that of
+    # x_s itself for close points. Otherwise (and at the origin) the plain coefficients, whose
+    # product with the floored norms gives the exact gradient at the origin.
+    rx, ry = nx.clamp_min(f).sqrt(), ny.clamp_min(f).sqrt()
+    near = (ny - nx).abs() <= 0.5 * (nx + ny)
+    dn = -dd / (nx + ny).clamp_min(f)  # n_y - n_x
+    rs = rx + ry
+    ax = torch.where(near, dn / (rx * rs), ry / rx)
+    by = torch.where(near, dn / (ry * rs), -rx / ry)
+    w = near.to(xs.dtype) * delta + ax * xs + by * ys
+    half = (s / 2) * w
+    t1 = t1.expand(*half.shape[:-1], 1)
+    m = _vn(torch.cat([t1, half], dim=-1))
+    return _Pair(m, nx, ny, Cx, Cy, dd)
+
+
+# --------------------------------------------------------------------------------------------
+# kernels: ``c`` is a tensor of the inputs' dtype, already validated
+# --------------------------------------------------------------------------------------------
+
+
+def _minkowski_inner(u: Tensor, v: Tensor, keepdim: bool = False) -> Tensor:
+    out = _dot(u[..., 1:], v[..., 1:]) - u[..., :1] * v[..., :1]
+    return out if keepdim else out.squeeze(-1)
+
+
+def _project(x: Tensor, c: Tensor) -> Tensor:
+    return _with_time(x[..., 1:], c.rsqrt())
+
+
+def _proju(x: Tensor, v: Tensor, c: Tensor) -> Tensor:
+    xs, vs = x[..., 1:], v[..., 1:]
+    x0 = c.rsqrt() * _cosh_r(_vn(xs), c.sqrt())
+    xv = _dot(xs, vs) - x0 * v[..., :1]  # <x, v>_L
+    us = vs + (c * xv) * xs
+    return _tangent_at(xs, x0, us)
+
+
+def _egrad2rgrad(x: Tensor, g: Tensor, c: Tensor) -> Tensor:
+    # proju(x, J g), J = diag(-1, 1, ..., 1): the Minkowski gradient projected onto T_x
+    xs, gs = x[..., 1:], g[..., 1:]
+    x0 = c.rsqrt() * _cosh_r(_vn(xs), c.sqrt())
+    xg = _dot(xs, gs) + x0 * g[..., :1]  # <x, J g>_L
+    us = gs + (c * xg) * xs
+    return _tangent_at(xs, x0, us)
+
+
+def _radial(xs: Tensor, us: Tensor, s: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """``(a, u_perp, C_x)``: the radial coordinate ``a = <u_s, x_s/n_x>`` and the rest of a
+    tangent vector; ``|u|_x^2 = |u_perp|^2 + a^2 / C_x^2`` without cancellation."""
+    nx = _vn(xs)
+    xhat = xs / nx.clamp_min(P._tiny(xs.dtype))
+    a = _dot(us, xhat)
+    return a, us - a * xhat, _cosh_r(nx, s)
+
+
+def _tangent_norm(x: Tensor, u: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
+    a, perp, C = _radial(x[..., 1:], u[..., 1:], c.sqrt())
+    a = a.expand(*perp.shape[:-1], 1)
+    out = _vn(torch.cat([perp, a / C], dim=-1))
+    return out if keepdim else out.squeeze(-1)
+
+
+def _inner(x: Tensor, u: Tensor, v: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
+    xs = x[..., 1:]
+    s = c.sqrt()
+    au, pu, C = _radial(xs, u[..., 1:], s)
+    av, pv, _ = _radial(xs, v[..., 1:], s)
+    out = _dot(pu, pv) + au * av / (C * C)
+    return out if keepdim else out.squeeze(-1)
+
+
+def _expmap0(u: Tensor, c: Tensor) -> Tensor:
+    us = u[..., 1:]
+    s = c.sqrt()
+    rho = s * _safe_norm(us).clamp_min(P._tiny(u.dtype))  # sinh(rho) / rho = 1 at 0
+    rc = torch.minimum(rho, _max_rho(s, u.dtype))
+    xs = (torch.sinh(rc) / rho) * us
+    return torch.cat([torch.cosh(rc) / s, xs], dim=-1)
+
+
+def _logmap0(y: Tensor, c: Tensor) -> Tensor:
+    ys = y[..., 1:]
+    S = c.sqrt() * P._norm(ys)
+    return torch.cat([torch.zeros_like(y[..., :1]), (torch.asinh(S) / S) * ys], dim=-1)
+
+
+def _dist0(x: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
+    s = c.sqrt()
+    d = torch.asinh(s * _vn(x[..., 1:])) / s
+    return d if keepdim else d.squeeze(-1)
+
+
+def _dist(x: Tensor, y: Tensor, c: Tensor, keepdim: bool = False) -> Tensor:
+    s = c.sqrt()
+    d = 2.0 / s * torch.asinh(_pair(x[..., 1:], y[..., 1:], s).m)
+    return d if keepdim else d.squeeze(-1)
+
+
+def _expmap(x: Tensor, u: Tensor, c: Tensor) -> Tensor:
+    xs, us = x[..., 1:], u[..., 1:]
+    s = c.sqrt()
+    a, perp, C = _radial(xs, us, s)
+    a = a.expand(*perp.shape[:-1], 1)
+    un = _safe_norm(torch.cat([perp, a / C], dim=-1)).clamp_min(P._tiny(x.dtype))
+    rho = s * un
+    rc = torch.minimum(rho, _max_rho(s, x.dtype))
+    ys = torch.cosh(rc) * xs + (torch.sinh(rc) / rho) * us
+    return _with_time(ys, c.rsqrt())
+
+
+def _logmap(x: Tensor, y: Tensor, c: Tensor) -> Tensor:
+    # log_x(y) = s d / sinh(s d) (y - cosh(s d) x) with y - cosh(s d) x = (y - x) - 2 m^2 x
+    # and s d / sinh(s d) = asinh(m) / (m sqrt(1 + m^2)), m = sinh(s d / 2): no cancellation
+    # for close points, and the identity Jacobian (on T_x) at y = x.
+    xs, ys = x[..., 1:], y[..., 1:]
+    s = c.sqrt()
+    pr = _pair(xs, ys, s)
+    m = pr.m
+    mf = m.clamp_min(P._tiny(x.dtype))
+    ratio = torch.asinh(mf) / (mf * torch.sqrt(1.0 + m * m))
+    us = ratio * ((ys - xs) - (2.0 * m * m) * xs)
+    return _tangent_at(xs, pr.Cx / s, us)
+
+
+def _transp(x: Tensor, y: Tensor, v: Tensor, c: Tensor) -> Tensor:
+    # P(v) = v + <y, v>_L / (1/c - <x, y>_L) (x + y), with <y, v>_L = <y - x, v>_L (v in T_x)
+    # and 1/c - <x, y>_L = (2/c)(1 + m^2).
+    xs, ys, vs = x[..., 1:], y[..., 1:], v[..., 1:]
+    s = c.sqrt()
+    pr = _pair(xs, ys, s)
+    x0, y0 = pr.Cx / s, pr.Cy / s
+    v0 = _dot(xs, vs) / x0
+    delta0 = -pr.dd / (x0 + y0)  # y0 - x0 from (n_y^2 - n_x^2) / (x0 + y0)
+    yv = _dot(ys - xs, vs) - delta0 * v0
+    coef = c * yv / (2.0 * (1.0 + pr.m * pr.m))
+    return _tangent_at(ys, y0, vs + coef * (xs + ys))
+
+
+def _transp0(y: Tensor, u: Tensor, c: Tensor) -> Tensor:
+    # from o = (R, 0): P(u) = u + <y, u>_L / (R^2 + R y0) (o + y), u0 = 0
+    ys, us = y[..., 1:], u[..., 1:]
+    s = c.sqrt()
+    Cy = _cosh_r(_vn(ys), s)
+    coef = c * _dot(ys, us) / (1.0 + Cy)
+    return _tangent_at(ys, Cy / s, us + coef * ys)
+
+
+def _transp0back(x: Tensor, u: Tensor, c: Tensor) -> Tensor:
+    # to o: P(u) = u - u0 / (R + x0) (x + o), u0 = <x_s, u_s> / x0; the time part is 0
+    xs, us = x[..., 1:], u[..., 1:]
+    s = c.sqrt()
+    Cx = _cosh_r(_vn(xs), s)
+    u0 = s * _dot(xs, us) / Cx
+    ps = us - (s * u0 / (1.0 + Cx)) * xs
+    return torch.cat([torch.zeros_like(ps[..., :1]), ps], dim=-1)
+
+
+def _to_ball(x: Tensor, c: Tensor) -> Tensor:
+    xs = x[..., 1:]
+    return xs / (1.0 + _cosh_r(_vn(xs), c.sqrt()))
+
+
+def _from_ball(p: Tensor, c: Tensor) -> Tensor:
+    # x_s = 2 p / (1 - c|p|^2) with the ball's floored, factorised conformal term
+    return _with_time(2.0 * p / P._conformal(p, c.sqrt()), c.rsqrt())
+
+
+def _centroid(x: Tensor, weights: Tensor | None, c: Tensor, dim: int, keepdim: bool) -> Tensor:
+    # The Lorentzian centroid z / (s sqrt(-<z, z>_L)), z = sum_i w_i x_i (Law et al. 2019; the
+    # same point as the ball's Einstein midpoint). With xbar_s = z_s / W and p the point with
+    # spatial part xbar_s, -<z, z>_L / W^2 = 1/c + Q + e^2 with Q = sum w_i |x_i - p|_L^2 / W
+    # and e = Q / (2 p0): so mu_s = xbar_s / sqrt(1 + 4 M + 4 M^2 / C_p^2), M = c Q / 4 =
+    # sum w_i m_i^2 / W (m_i the half-chords to p): non-negative terms only.
+    if weights is not None:
+        shape = torch.broadcast_shapes(weights.shape, x.shape[:-1])
+        x, weights = x.expand(*shape, x.shape[-1]), weights.expand(shape)
+    if dim != -2:
+        x = x.movedim(dim, -2)
+        weights = None if weights is None else weights.movedim(dim + 1, -1)
+    xs = x[..., 1:]
+    tiny = torch.finfo(x.dtype).tiny
+    s = c.sqrt()
+    if weights is None:
+        w = torch.full_like(xs[..., :1], 1.0 / xs.shape[-2])  # (..., N, 1)
+    else:
+        w = weights.unsqueeze(-1).to(x.dtype)
+    W = w.sum(dim=-2, keepdim=True)
+    W = torch.where(W.abs() < tiny, torch.full_like(W, tiny), W)
+    with P._full_precision_matmul():
+        xbar = torch.matmul(w.transpose(-1, -2), xs) / W  # (..., 1, D)
+    m = _pair(xs, xbar, s).m  # (..., N, 1)
+    M = (w * (m * m)).sum(dim=-2, keepdim=True) / W
+    Cp = _cosh_r(_vn(xbar), s)
+    mu = _with_time(xbar / torch.sqrt(1.0 + 4.0 * M + 4.0 * (M / Cp) ** 2), c.rsqrt())
+    if dim != -2:
+        mu = mu.movedim(-2, dim)
+    return mu if keepdim else mu.squeeze(dim)
+
+
+#: Elements per temporary block of the exact recomputation in :func:`cdist`.
+_BLOCK_ELEMS = P._BLOCK_ELEMS
+
+
+def _cdist(x: Tensor, y: Tensor, c: Tensor) -> Tensor:
+    # 2 m^2 = cosh(s d) - 1 = C_x C_y - c <x_s, y_s> - 1 from one matrix product; the pairs whose
+    # rounding bound g (C_x C_y + c n_x n_y) is not below sqrt(u) 2 m^2 (close pairs, points far
+    # from the origin, the diagonal) are recomputed with the cancellation-free pair kernel.
+    s = c.sqrt()
+    xs, ys = x[..., 1:], y[..., 1:]
+    nx, ny = _vn(xs), _vn(ys)
+    Cx, Cy = _cosh_r(nx, s), _cosh_r(ny, s)
+    xa = torch.cat([Cx, s * xs], dim=-1)
+    ya = torch.cat([Cy, -s * ys], dim=-1)
+    with P._full_precision_matmul():
+        two_m2 = torch.matmul(xa, ya.transpose(-1, -2)) - 1.0
+    eps = torch.finfo(x.dtype).eps
+    with torch.no_grad():
+        sc = s.detach()
+        g = P._gram_error(x.dtype, x.shape[-1]) / math.sqrt(eps / 2)
+        mag = Cx.detach() * Cy.detach().transpose(-1, -2)
+        mag = mag + (sc * nx.detach()) * (sc * ny.detach()).transpose(-1, -2)
+        where = (two_m2.detach() <= g * mag + eps).nonzero(as_tuple=True)
+    m = (two_m2 / 2).clamp_min(torch.finfo(x.dtype).tiny).sqrt()
+    if where[0].numel():
+        batch = m.shape[:-2]
+        xe = xs.expand(*batch, *xs.shape[-2:])
+        ye = ys.expand(*batch, *ys.shape[-2:])
+        se = s.expand(m.shape) if s.dim() else s
+        step = max(1, _BLOCK_ELEMS // max(1, xs.shape[-1]))
+        parts = []
+        for b in range(0, where[0].numel(), step):
+            sel = tuple(w[b : b + step] for w in where)
+            sb = se[sel].unsqueeze(-1) if s.dim() else s
+            pm = _pair(xe[(*sel[:-1],)], ye[(*sel[:-2], sel[-1])], sb).m
+            parts.append(pm.squeeze(-1))
+        m = m.index_put(where, torch.cat(parts))
+    return 2.0 / s * torch.asinh(m)
+
+
+# --------------------------------------------------------------------------------------------
+# public API
+# --------------------------------------------------------------------------------------------
+
+
+def minkowski_inner(u: Tensor, v: Tensor, *, keepdim: bool = False) -> Tensor:
+    r"""Minkowski inner product ``<u, v>_L = -u0 v0 + <u_1:, v_1:>``.
+
+    ``u, v: (..., D+1) -> (...)`` (``(..., 1)`` with ``keepdim``); any ambient vectors (no
+    curvature, no value checks beyond finiteness).
+    """
+    _check_pair(u, v, "u", "v")
+    _finite((u, "u"), (v, "v"))
+    return _minkowski_inner(u, v, keepdim)
+
+
+def origin(
+    *size: int,
+    c: Curvature,
+    dtype: torch.dtype | None = None,
+    device: torch.device | str | None = None,
+) -> Tensor:
+    r"""The origin ``o = (1/sqrt(c), 0, ..., 0)`` of shape ``size = (..., D+1)``."""
+    from .base import _size
+
+    size = _size(size)
+    if size[-1] < 2:
+        raise ValueError(f"size must end with D+1 >= 2 (the time coordinate first), got {size}")
+    o = torch.zeros(size, dtype=dtype, device=device)
+    o[..., 0] = _c(c, o).rsqrt()
+    return o
+
+
+def project(x: Tensor, *, c: Curvature) -> Tensor:
+    r"""Put ambient vectors on the hyperboloid: ``x -> (sqrt(1/c + |x_1:|^2), x_1:)``.
+
+    ``x: (..., D+1) -> (..., D+1)``, any finite vector (the spatial part is kept, ``x0``
+    recomputed; spatial norms beyond the representable range are scaled down to it).
+    Points of the hyperboloid come back unchanged up to the rounding of ``x0``.
+    """
+    _check_point(x, "x")
+    cc = _c(c, x)
+    _finite((x, "x"))
+    return _project(x, cc)
+
+
+def proju(x: Tensor, v: Tensor, *, c: Curvature) -> Tensor:
+    r"""Project an ambient vector onto the tangent space at ``x``: ``v + c <x, v>_L x``.
+
+    ``x, v: (..., D+1) -> (..., D+1)`` (the Minkowski-orthogonal projection; the time
+    component of the result is set to ``<x_1:, u_1:> / x0``, so it is tangent to rounding).
+    """
+    _check_pair(x, v, "x", "v")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    _finite((v, "v"))
+    return _proju(x, v, cc)
+
+
+def egrad2rgrad(x: Tensor, g: Tensor, *, c: Curvature) -> Tensor:
+    r"""Riemannian gradient from the Euclidean one: ``proju(x, J g)``, ``J = diag(-1, 1, ..)``.
+
+    ``x, g: (..., D+1) -> (..., D+1)``; ``g`` is the gradient with respect to the ambient
+    coordinates (``x0`` included, which hypergeo's own ops give 0). Does not modify ``g``.
+    """
+    _check_pair(x, g, "x", "g")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    _finite((g, "g"))
+    return _egrad2rgrad(x, g, cc)
+
+
+def inner(x: Tensor, u: Tensor, v: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
+    r"""Riemannian inner product at ``x``: ``<u, v>_x = <u, v>_L`` for ``u, v`` in ``T_x``.
+
+    ``x, u, v: (..., D+1) -> (...)`` (``(..., 1)`` with ``keepdim``). Evaluated from the spatial
+    parts as ``<u_perp, v_perp> + a_u a_v / C_x^2`` (``a`` the radial coordinates), without the
+    cancellation of ``-u0 v0 + <u_1:, v_1:>`` far from the origin.
+    """
+    _check_pair(x, u, "x", "u")
+    _check_pair(x, v, "x", "v")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    _tangent(c, x, u, "u", "x")
+    _tangent(c, x, v, "v", "x")
+    return _inner(x, u, v, cc, keepdim)
+
+
+def norm(x: Tensor, u: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
+    r"""Riemannian norm ``|u|_x = sqrt(<u, u>_L)`` of a tangent vector at ``x``.
+
+    ``x, u: (..., D+1) -> (...)`` (``(..., 1)`` with ``keepdim``).
+    """
+    _check_pair(x, u, "x", "u")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    _tangent(c, x, u, "u", "x")
+    return _tangent_norm(x, u, cc, keepdim)
+
+
+def expmap0(u: Tensor, *, c: Curvature) -> Tensor:
+    r"""Exponential map at the origin ``exp_o(u) = (cosh(s|u|) / s, sinh(s|u|) u_1: / (s|u|))``.
+
+    ``u: (..., D+1) -> (..., D+1)``, tangent at the origin (``u0 = 0``; pad Euclidean features
+    ``v: (..., D)`` as ``cat([zeros, v], -1)``). Identity Jacobian at ``u = 0``; ``s|u|`` is
+    clamped to the representable range, so huge ``u`` gives a finite point.
+    """
+    _check_point(u, "u")
+    cc = _c(c, u)
+    _tangent(c, None, u, "u", "the origin")
+    return _expmap0(u, cc)
+
+
+def logmap0(y: Tensor, *, c: Curvature) -> Tensor:
+    r"""Logarithmic map at the origin ``log_o(y) = (0, asinh(s|y_1:|) y_1: / (s|y_1:|))``.
+
+    ``y: (..., D+1) -> (..., D+1)``; inverse of :func:`expmap0`, identity Jacobian at the
+    origin, accurate at any radius (no ``arcosh``).
+    """
+    _check_point(y, "y")
+    cc = _c(c, y)
+    _on_hyperboloid(c, (y, "y"))
+    return _logmap0(y, cc)
+
+
+def expmap(x: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
+    r"""Exponential map ``exp_x(u) = cosh(s|u|_x) x + sinh(s|u|_x) u / (s|u|_x)``.
+
+    ``x, u: (..., D+1) -> (..., D+1)``; ``u`` tangent at ``x``. ``|u|_x`` is evaluated without
+    cancellation; the result's ``x0`` is recomputed from its spatial part; ``s|u|_x`` is
+    clamped to the representable range.
+    """
+    _check_pair(x, u, "x", "u")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    _tangent(c, x, u, "u", "x")
+    return _expmap(x, u, cc)
+
+
+def logmap(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
+    r"""Logarithmic map ``log_x(y) = d (y + c <x, y>_L x) / |y + c <x, y>_L x|_L``.
+
+    ``x, y: (..., D+1) -> (..., D+1)``, a tangent vector at ``x`` with ``|log_x y|_x = d(x, y)``.
+    Computed as ``s d / sinh(s d) ((y - x) - 2 m^2 x)`` with ``m = sinh(s d / 2)`` from the
+    cancellation-free distance kernel.
+    """
+    _check_pair(x, y, "x", "y")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"), (y, "y"))
+    return _logmap(x, y, cc)
+
+
+def dist(x: Tensor, y: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
+    r"""Geodesic distance ``d(x, y) = (1/s) arcosh(-c <x, y>_L)``.
+
+    ``x, y: (..., D+1) -> (...)`` (``(..., 1)`` with ``keepdim``). Evaluated as
+    ``(2/s) asinh(m)``, ``m^2 = sinh^2(s d / 2) = sinh^2(s (r_x - r_y) / 2) + S_x S_y
+    sin^2(theta / 2)`` (a sum of non-negative terms from the spatial parts), accurate for close
+    pairs (where ``arcosh(1 + tiny)`` cancels) and far from the origin; ``d(x, x) = 0`` with a
+    zero gradient.
+    """
+    _check_pair(x, y, "x", "y")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"), (y, "y"))
+    return _dist(x, y, cc, keepdim)
+
+
+def dist0(x: Tensor, *, c: Curvature, keepdim: bool = False) -> Tensor:
+    r"""Distance to the origin ``d(o, x) = asinh(s|x_1:|) / s``.
+
+    ``x: (..., D+1) -> (...)`` (``(..., 1)`` with ``keepdim``).
+    """
+    _check_point(x, "x")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    return _dist0(x, cc, keepdim)
+
+
+def cdist(x: Tensor, y: Tensor, *, c: Curvature) -> Tensor:
+    r"""Pairwise geodesic distances ``D_ij = d(x_i, y_j)``.
+
+    ``x: (..., N, D+1)``, ``y: (..., M, D+1)`` (batch axes broadcast) ``-> (..., N, M)``; ``c``
+    a float or a tensor broadcastable to the batch shape ``(..., 1, 1)``. ``cosh(s d) - 1``
+    from one matrix product; the pairs whose rounding bound is not below ``sqrt(eps/2)`` of the
+    value (close pairs, pairs far from the origin, the diagonal of ``cdist(x, x)``) are
+    recomputed with the kernel of :func:`dist`, so no entry has a relative error above about
+    ``sqrt(eps/2)/2`` and the diagonal is zero with a zero gradient. Memory: the output, plus
+    blocks of the recomputed pairs.
+    """
+    P._check_point_sets(x, y, "x", "y")
+    _check_point(x, "x")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"), (y, "y"))
+    return _cdist(x, y, cc)
+
+
+def transp(x: Tensor, y: Tensor, v: Tensor, *, c: Curvature) -> Tensor:
+    r"""Parallel transport along the geodesic ``x -> y``: ``v + <y, v>_L (x + y) / (1/c - <x, y>_L)``.
+
+    ``x, y, v: (..., D+1) -> (..., D+1)``; ``v`` tangent at ``x``, the result tangent at ``y``;
+    preserves ``<u, v>``. ``<y, v>_L`` is evaluated as ``<y - x, v>_L`` (no cancellation for
+    close points) and ``1/c - <x, y>_L = (2/c)(1 + m^2)``.
+    """  # noqa: E501
+    _check_pair(x, y, "x", "y")
+    _check_pair(x, v, "x", "v")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"), (y, "y"))
+    _tangent(c, x, v, "v", "x")
+    return _transp(x, y, v, cc)
+
+
+def transp0(y: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
+    r"""Parallel transport from the origin to ``y``: ``u + <y_1:, u_1:> (o + y) / (R^2 + R y0)``.
+
+    ``y, u: (..., D+1) -> (..., D+1)``; ``u`` tangent at the origin (``u0 = 0``).
+    """
+    _check_pair(y, u, "y", "u")
+    cc = _c(c, y)
+    _on_hyperboloid(c, (y, "y"))
+    _tangent(c, None, u, "u", "the origin")
+    return _transp0(y, u, cc)
+
+
+def transp0back(x: Tensor, u: Tensor, *, c: Curvature) -> Tensor:
+    r"""Parallel transport from ``x`` to the origin: ``u - u0 (x + o) / (R + x0)``.
+
+    ``x, u: (..., D+1) -> (..., D+1)``; ``u`` tangent at ``x``; the result has ``u0 = 0``.
+    """
+    _check_pair(x, u, "x", "u")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    _tangent(c, x, u, "u", "x")
+    return _transp0back(x, u, cc)
+
+
+def centroid(
+    x: Tensor,
+    weights: Tensor | None = None,
+    *,
+    c: Curvature,
+    dim: int = -2,
+    keepdim: bool = False,
+) -> Tensor:
+    r"""Weighted Lorentzian centroid ``mu = z / (s sqrt(-<z, z>_L))``, ``z = sum_i w_i x_i``.
+
+    ``x: (..., N, D+1)``, ``weights: x.shape[:-1]`` (broadcastable, non-negative; zeros mask
+    points out) ``-> (..., D+1)`` with the ``dim`` axis reduced (kept with ``keepdim``). Law et
+    al., *Lorentzian Distance Learning* (ICML 2019); the same point as the Einstein midpoint of
+    the ball (:func:`hypergeo.poincare.einstein_midpoint` of the converted points). Evaluated
+    as a sum of non-negative terms: identical points give the point back to rounding at any
+    radius; all-zero weights give the origin.
+    """
+    dim = P._check_midpoint(x, weights, dim)
+    _check_point(x, "x")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    if weights is not None:
+        V.check_weights(weights)
+    return _centroid(x, weights, cc, dim, keepdim)
+
+
+def lorentz_to_poincare(x: Tensor, *, c: Curvature) -> Tensor:
+    r"""Hyperboloid to Poincaré ball (both of curvature ``-c``): ``p = x_1: / (1 + s x0)``.
+
+    ``x: (..., D+1) -> (..., D)``; the stereographic projection from ``(-1/s, 0, ..., 0)``, an
+    isometry onto the ball of radius ``1/s`` (:class:`~hypergeo.PoincareBall` of the same ``c``).
+    """
+    _check_point(x, "x")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    return _to_ball(x, cc)
+
+
+def poincare_to_lorentz(p: Tensor, *, c: Curvature) -> Tensor:
+    r"""Poincaré ball to hyperboloid: ``x = ((1 + c|p|^2) / s, 2 p) / (1 - c|p|^2)``.
+
+    ``p: (..., D) -> (..., D+1)``; the inverse of :func:`lorentz_to_poincare`, with the ball's
+    floored conformal term (boundary points map to finite points; no fixed ``eps`` is added).
+    """
+    P._check_point(p, "p")
+    cc = _c(c, p)
+    P._on_ball(c, (p, "p"))
+    return _from_ball(p, cc)
+
+
+def random_normal(
+    *size: int,
+    c: Curvature,
+    std: float = 1.0,
+    dtype: torch.dtype | None = None,
+    device: torch.device | str | None = None,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    r"""Wrapped normal points ``exp_o((0, v))``, ``v ~ N(0, std^2 I_D)``; ``-> size = (..., D+1)``.
+
+    The distance of each point to the origin is ``std |N(0, I_D)|`` (as for the ball's
+    ``random_normal``, so both models sample the same distribution).
+    """
+    o = origin(*size, c=c, dtype=dtype, device=device)
+    g = torch.randn(o.shape, generator=generator, dtype=o.dtype, device=o.device)
+    g[..., 0] = 0
+    return _expmap0(std * g, _c(c, o))
+
+
+def random_tangent(
+    x: Tensor, *, c: Curvature, std: float = 1.0, generator: torch.Generator | None = None
+) -> Tensor:
+    r"""Random tangent vectors at ``x: (..., D+1)``: ``N(0, std^2)`` coordinates in an
+    orthonormal basis of ``T_x`` (a Gaussian at the origin, transported to ``x``)."""
+    _check_point(x, "x")
+    cc = _c(c, x)
+    _on_hyperboloid(c, (x, "x"))
+    g = torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
+    g[..., 0] = 0
+    return _transp0(x, std * g, cc)
