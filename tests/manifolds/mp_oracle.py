@@ -166,13 +166,13 @@ def minkowski(u: Vec, v: Vec) -> mpf:
 
 def lorentz_point(x: Vec, c: mpf) -> Vec:
     """``x`` with its time coordinate recomputed from the spatial part."""
-    return [mpmath.sqrt(1 / c + sq(x[1:]))] + list(x[1:])
+    return [mpmath.sqrt(1 / c + sq(x[1:])), *list(x[1:])]
 
 
 def lorentz_tangent(x: Vec, u: Vec, c: mpf) -> Vec:
     """``u`` made tangent at ``x`` by ``u0 = <x_1:, u_1:> / x0``."""
     x = lorentz_point(x, c)
-    return [dot(x[1:], u[1:]) / x[0]] + list(u[1:])
+    return [dot(x[1:], u[1:]) / x[0], *list(u[1:])]
 
 
 def lorentz_dist(x: Vec, y: Vec, c: mpf) -> mpf:
@@ -232,7 +232,7 @@ def lorentz_proju(x: Vec, v: Vec, c: mpf) -> Vec:
 
 
 def lorentz_egrad2rgrad(x: Vec, g: Vec, c: mpf) -> Vec:
-    return lorentz_proju(x, [-g[0]] + list(g[1:]), c)
+    return lorentz_proju(x, [-g[0], *list(g[1:])], c)
 
 
 def lorentz_centroid(xs: Sequence[Vec], ws: Sequence[mpf], c: mpf) -> Vec:
@@ -249,4 +249,4 @@ def lorentz_to_poincare(x: Vec, c: mpf) -> Vec:
 
 def poincare_to_lorentz(p: Vec, c: mpf) -> Vec:
     p2 = sq(p)
-    return [(1 + c * p2) / (mpmath.sqrt(c) * (1 - c * p2))] + lin(2 / (1 - c * p2), p)
+    return [(1 + c * p2) / (mpmath.sqrt(c) * (1 - c * p2)), *lin(2 / (1 - c * p2), p)]
