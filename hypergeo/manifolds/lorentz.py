@@ -342,17 +342,21 @@ def _logmap(x: Tensor, y: Tensor, c: Tensor) -> Tensor:
 
 
 def _transp(x: Tensor, y: Tensor, v: Tensor, c: Tensor) -> Tensor:
-    # P(v) = v + <y, v>_L / (1/c - <x, y>_L) (x + y), with <y, v>_L = <y - x, v>_L (v in T_x)
-    # and 1/c - <x, y>_L = (2/c)(1 + m^2).
+    # P(v) = v + <y, v>_L / (1/c - <x, y>_L) (x + y), with 1/c - <x, y>_L = (2/c)(1 + m^2) and
+    # <y, v>_L = <w, v>_x for the tangent w = (y - x) - 2 m^2 x (the direction of log_x y),
+    # evaluated from the spatial parts like inner(): no cosh^2 cancellation far from the origin.
+    # Its radial part a_w = <y_s - x_s, xhat> - 2 m^2 n_x and perpendicular part (that of
+    # y_s - x_s) are formed separately, so no huge radial component is subtracted.
     xs, ys, vs = x[..., 1:], y[..., 1:], v[..., 1:]
     s = c.sqrt()
     pr = _pair(xs, ys, s)
-    x0, y0 = pr.Cx / s, pr.Cy / s
-    v0 = _dot(xs, vs) / x0
-    delta0 = -pr.dd / (x0 + y0)  # y0 - x0 from (n_y^2 - n_x^2) / (x0 + y0)
-    yv = _dot(ys - xs, vs) - delta0 * v0
-    coef = c * yv / (2.0 * (1.0 + pr.m * pr.m))
-    return _tangent_at(ys, y0, vs + coef * (xs + ys))
+    m2 = pr.m * pr.m
+    ad, pw, C = _radial(xs, ys - xs, s)
+    aw = ad - (2.0 * m2) * pr.nx
+    av, pv, _ = _radial(xs, vs, s)
+    wv = _dot(pw, pv) + aw * av / (C * C)
+    coef = c * wv / (2.0 * (1.0 + m2))
+    return _tangent_at(ys, pr.Cy / s, vs + coef * (xs + ys))
 
 
 def _transp0(y: Tensor, u: Tensor, c: Tensor) -> Tensor:

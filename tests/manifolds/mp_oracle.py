@@ -181,7 +181,8 @@ def lorentz_dist(x: Vec, y: Vec, c: mpf) -> mpf:
 
 
 def lorentz_dist0(x: Vec, c: mpf) -> mpf:
-    return lorentz_dist(x, [1 / mpmath.sqrt(c)] + [mpf(0)] * (len(x) - 1), c)
+    """``arcosh(-c <x, o>_L) / sqrt(c) = arcosh(sqrt(c) x0) / sqrt(c)``."""
+    return mpmath.acosh(mpmath.sqrt(1 + c * sq(x[1:]))) / mpmath.sqrt(c)
 
 
 def lorentz_norm(x: Vec, u: Vec, c: mpf) -> mpf:
@@ -208,7 +209,7 @@ def lorentz_expmap0(u: Vec, c: mpf) -> Vec:
 def lorentz_logmap(x: Vec, y: Vec, c: mpf) -> Vec:
     x, y = lorentz_point(x, c), lorentz_point(y, c)
     w = lin(mpf(1), y, c * minkowski(x, y), x)  # y + c <x, y> x: the projection onto T_x
-    n = mpmath.sqrt(minkowski(w, w))
+    n = mpmath.sqrt(max(minkowski(w, w), mpf(0)))  # (-1e-50 for y = x)
     if not n:
         return [mpf(0)] * len(x)
     return lin(lorentz_dist(x, y, c) / n, w)
