@@ -15,11 +15,18 @@ from __future__ import annotations
 import math
 
 import torch
+from hypothesis import settings
 from hypothesis import strategies as st
-from strategies import curvatures, directions
+from strategies import PROPERTY_SETTINGS, curvatures, directions
 from torch import Tensor
 
 from hypergeo import lorentz as L
+
+#: The shared settings with 2/5 of the examples (12 by default; ``HYPERGEO_MAX_EXAMPLES``
+#: scales both): the hyperboloid's properties run beside the ball's in the CI budget.
+LORENTZ_SETTINGS = settings(
+    PROPERTY_SETTINGS, max_examples=max(1, PROPERTY_SETTINGS.max_examples * 2 // 5)
+)
 
 #: Largest geodesic radius ``sqrt(c) d(o, x)`` drawn in the ``far`` regime per dtype.
 FAR = {torch.float64: 12.0, torch.float32: 6.0}
@@ -64,7 +71,7 @@ def tangents_at(draw: st.DrawFn, x: Tensor, c: float, max_len: float = 3.0) -> T
         length = draw(st.one_of(st.just(0.0), st.floats(1e-6, max_len)))
         rows.append([0.0] + [length / math.sqrt(c) * t for t in draw(directions(x.shape[1] - 1))])
     u0 = torch.tensor(rows, dtype=torch.float64)
-    return L.transp0(x.double(), u0, c=c).to(x.dtype)
+    return L.transp0(wide(x, c), u0, c=c).to(x.dtype)
 
 
 @st.composite
@@ -81,6 +88,18 @@ def lorentz_cases(
     x = draw(hyperboloid_points(c, dtype, n, dim, regimes))
     u = draw(tangents_at(x, c, max_len))
     return c, x, u
+
+
+def wide(x: Tensor, c: float) -> Tensor:
+    """``x`` in float64, with ``x0`` recomputed (a float32 point is on the float64 hyperboloid
+    only after that: hypergeo reads points from their spatial part)."""
+    return L.project(x.double(), c=c)
+
+
+def wide_tangent(x: Tensor, u: Tensor, c: float) -> Tensor:
+    """A tangent vector at ``x`` in float64, with ``u0`` recomputed from ``u_1:``."""
+    xw, us = wide(x, c), u[..., 1:].double()
+    return torch.cat([(xw[..., 1:] * us).sum(-1, keepdim=True) / xw[..., :1], us], dim=-1)
 
 
 def boost(rapidity: float, direction: Tensor) -> Tensor:
@@ -108,7 +127,7 @@ def rotation(d: int, gen: torch.Generator) -> Tensor:
 def geodesic_tol(dtype: torch.dtype, x: Tensor, c: float, k: float = 64.0) -> float:
     """``k eps cosh(rho_max) / sqrt(c)`` (plus ``k eps / sqrt(c)``): the geodesic resolution of
     ``dtype`` coordinates at the largest radius in ``x``, times ``k``."""
-    rho = float(L.dist0(x.double(), c=c).max()) * math.sqrt(c)
+    rho = float(L.dist0(wide(x, c), c=c).max()) * math.sqrt(c)
     return k * torch.finfo(dtype).eps * (math.cosh(rho) + 1.0) / math.sqrt(c)
 
 
