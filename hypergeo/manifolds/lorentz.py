@@ -27,8 +27,8 @@ sin^2(theta / 2)`` (``r`` the distances to the origin, ``theta`` the angle betwe
 close pairs have no ``arcosh(1 + tiny)`` cancellation and far pairs no ``-x0 y0 + <x_s, y_s>``
 cancellation; ``logmap`` and ``transp`` reuse the same half-chord ``m = sinh(s d / 2)``; the
 centroid is the Lorentzian centroid evaluated as a sum of non-negative terms. Radii are
-clamped to the representable range ``max(1, s)|x_s| <= sqrt(finfo.max) / 8`` (``s d(o, x)``
-up to 43 in float32, 354 in float64), so huge tangent vectors give finite points.
+clamped to the representable range ``max(1, s)|x_s| <= sqrt(finfo.max) / 512`` (``s d(o, x)``
+up to 38.8 in float32, 348 in float64), so huge tangent vectors give finite points.
 
 Each public function validates ``c``, the shapes and (when value checks are on) the values,
 then calls a private kernel; :class:`~hypergeo.Lorentz` calls the kernels with its own
@@ -177,8 +177,9 @@ def _with_time(xs: Tensor, R: Tensor) -> Tensor:
 
 
 def _tangent_at(xs: Tensor, x0: Tensor, us: Tensor) -> Tensor:
-    """The tangent vector at ``(x0, xs)`` with spatial part ``us``: ``u0 = <xs, us> / x0``."""
-    return torch.cat([_dot(xs, us) / x0, us], dim=-1)
+    """The tangent vector at ``(x0, xs)`` with spatial part ``us``: ``u0 = <xs / x0, us>``
+    (``|xs / x0| < 1``: no overflow for large tangents at the largest radii)."""
+    return torch.cat([_dot(xs / x0, us), us], dim=-1)
 
 
 def _origin_like(u: Tensor, R: Tensor) -> Tensor:
@@ -247,20 +248,22 @@ def _project(x: Tensor, c: Tensor) -> Tensor:
 
 
 def _proju(x: Tensor, v: Tensor, c: Tensor) -> Tensor:
+    # v + c <x, v>_L x with <x, v>_L = -x0 (v0 - <x_s / x0, v_s>): the residual of v's time
+    # coordinate, exactly 0 for a vector this module made tangent (proju is idempotent)
     xs, vs = x[..., 1:], v[..., 1:]
     x0 = c.rsqrt() * _cosh_r(_vn(xs), c.sqrt())
-    xv = _dot(xs, vs) - x0 * v[..., :1]  # <x, v>_L
-    us = vs + (c * xv) * xs
-    return _tangent_at(xs, x0, us)
+    xn = xs / x0
+    us = vs - (c * x0 * (v[..., :1] - _dot(xn, vs))) * xs
+    return torch.cat([_dot(xn, us), us], dim=-1)
 
 
 def _egrad2rgrad(x: Tensor, g: Tensor, c: Tensor) -> Tensor:
     # proju(x, J g), J = diag(-1, 1, ..., 1): the Minkowski gradient projected onto T_x
     xs, gs = x[..., 1:], g[..., 1:]
     x0 = c.rsqrt() * _cosh_r(_vn(xs), c.sqrt())
-    xg = _dot(xs, gs) + x0 * g[..., :1]  # <x, J g>_L
-    us = gs + (c * xg) * xs
-    return _tangent_at(xs, x0, us)
+    xn = xs / x0
+    us = gs + (c * x0 * (g[..., :1] + _dot(xn, gs))) * xs  # c <x, J g>_L x_s
+    return torch.cat([_dot(xn, us), us], dim=-1)
 
 
 def _radial(xs: Tensor, us: Tensor, s: Tensor) -> tuple[Tensor, Tensor, Tensor]:
@@ -284,7 +287,7 @@ def _inner(x: Tensor, u: Tensor, v: Tensor, c: Tensor, keepdim: bool = False) ->
     s = c.sqrt()
     au, pu, C = _radial(xs, u[..., 1:], s)
     av, pv, _ = _radial(xs, v[..., 1:], s)
-    out = _dot(pu, pv) + au * av / (C * C)
+    out = _dot(pu, pv) + (au / C) * (av / C)
     return out if keepdim else out.squeeze(-1)
 
 
@@ -354,7 +357,7 @@ def _transp(x: Tensor, y: Tensor, v: Tensor, c: Tensor) -> Tensor:
     ad, pw, C = _radial(xs, ys - xs, s)
     aw = ad - (2.0 * m2) * pr.nx
     av, pv, _ = _radial(xs, vs, s)
-    wv = _dot(pw, pv) + aw * av / (C * C)
+    wv = _dot(pw, pv) + (aw / C) * (av / C)
     coef = c * wv / (2.0 * (1.0 + m2))
     return _tangent_at(ys, pr.Cy / s, vs + coef * (xs + ys))
 
@@ -373,7 +376,7 @@ def _transp0back(x: Tensor, u: Tensor, c: Tensor) -> Tensor:
     xs, us = x[..., 1:], u[..., 1:]
     s = c.sqrt()
     Cx = _cosh_r(_vn(xs), s)
-    u0 = s * _dot(xs, us) / Cx
+    u0 = _dot(xs * (s / Cx), us)  # <x_s / x0, u_s>
     ps = us - (s * u0 / (1.0 + Cx)) * xs
     return torch.cat([torch.zeros_like(ps[..., :1]), ps], dim=-1)
 

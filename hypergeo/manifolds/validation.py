@@ -160,9 +160,17 @@ def check_ball(
 
 
 def spatial_limit(dtype: torch.dtype) -> float:
-    """``K = sqrt(finfo.max) / 8``: the largest ``max(1, sqrt(c)) |x_1:|`` of a representable
-    hyperboloid point (squares and sums of a few squares of its coordinates stay finite)."""
-    return math.sqrt(torch.finfo(dtype).max) / 8.0
+    """``K = sqrt(finfo.max) / 512``: the largest ``max(1, sqrt(c)) |x_1:|`` of a representable
+    hyperboloid point (3.6e16 in float32: geodesic radius 38.8 / sqrt(c); 2.6e151 in float64:
+    348 / sqrt(c)). The margin keeps the products of such coordinates with tangent vectors of
+    a length up to the range, summed over thousands of dimensions, finite in the forward and
+    backward passes."""
+    return math.sqrt(torch.finfo(dtype).max) / 512.0
+
+
+#: How far past ``spatial_limit`` a point may be (the limit has a 512x margin; this slack only
+#: absorbs the rounding of points that ``expmap`` / ``project`` clamped to it).
+_RANGE_SLACK = 1.0 + 2.0**-10
 
 
 def check_hyperboloid(
@@ -191,7 +199,7 @@ def check_hyperboloid(
     size = n * scale / spatial_limit(work)
     worst_dev, worst_size = (float(v) for v in torch.stack([dev.amax(), size.amax()]))
     tol = radius_tolerance(x.dtype, x.shape[-1])
-    if worst_dev <= tol and worst_size <= 1.0 + tol:
+    if worst_dev <= tol and worst_size <= _RANGE_SLACK:
         return
     if not bool(torch.isfinite(x).all()):
         _raise_non_finite(x, name, "points of the hyperboloid")
@@ -235,12 +243,17 @@ def check_tangent_lorentz(
     work = torch.float32 if torch.finfo(u.dtype).bits < 32 else u.dtype
     xd, ud = x.detach().to(work), u.detach().to(work)
     s = sqrt_c.detach().to(work) if isinstance(sqrt_c, Tensor) else float(sqrt_c)
-    xs, us = xd[..., 1:], ud[..., 1:]
-    n = torch.linalg.vector_norm(xs, dim=-1, keepdim=True)
+    tiny = torch.finfo(work).tiny
+    n = torch.linalg.vector_norm(xd[..., 1:], dim=-1, keepdim=True)
     x0 = torch.hypot(torch.as_tensor(1.0 / s, dtype=work, device=x.device).expand_as(n), n)
-    mink = (xs * us).sum(dim=-1, keepdim=True) - x0 * ud[..., :1]
-    scale = torch.hypot(x0, n) * torch.linalg.vector_norm(ud, dim=-1, keepdim=True)
-    rel = mink.abs() / scale.clamp_min(torch.finfo(work).tiny)
+    # both scaled to entries <= 1 first (no overflow for large tangents at large radii)
+    xs = xd[..., 1:] / x0
+    un = ud / ud.abs().amax(dim=-1, keepdim=True).clamp_min(tiny)
+    mink = (xs * un[..., 1:]).sum(dim=-1, keepdim=True) - un[..., :1]
+    scale = torch.hypot(torch.ones_like(n), n / x0) * torch.linalg.vector_norm(
+        un, dim=-1, keepdim=True
+    )
+    rel = mink.abs() / scale.clamp_min(tiny)
     worst = float(rel.amax())
     tol = radius_tolerance(u.dtype, u.shape[-1])
     if worst <= tol:
