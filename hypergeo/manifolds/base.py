@@ -177,25 +177,40 @@ class Manifold(nn.Module, ABC):
 
     def dist0(self, x: Tensor, keepdim: bool = False) -> Tensor:
         """Distance to the origin; ``x: (..., n) -> (...)``."""
-        return self.dist(self.origin(x.shape, dtype=x.dtype, device=x.device), x, keepdim)
+        self._points((x, "x"))
+        with V.trusted():
+            return self.dist(self.origin(x.shape, dtype=x.dtype, device=x.device), x, keepdim)
 
     def transp0back(self, x: Tensor, u: Tensor) -> Tensor:
         """Parallel transport of ``u`` from ``x`` to the origin; ``(..., n) -> (..., n)``."""
-        return self.transp(x, self.origin(x.shape, dtype=x.dtype, device=x.device), u)
+        self._points((x, "x"))
+        self._tangents((x, u, "u"))
+        with V.trusted():
+            return self.transp(x, self.origin(x.shape, dtype=x.dtype, device=x.device), u)
 
     def retr(self, x: Tensor, u: Tensor) -> Tensor:
-        """First-order retraction ``project(x + u)`` (geoopt's ``retr`` on the ball)."""
-        return self.project(x + u)
+        """First-order retraction ``project(x + u)`` (geoopt's ``retr`` on the ball; on the
+        hyperboloid: keep ``x_1: + u_1:``, recompute the time coordinate)."""
+        self._points((x, "x"))
+        self._tangents((x, u, "u"))
+        with V.trusted():
+            return self.project(x + u)
 
     def retr_transp(self, x: Tensor, u: Tensor, v: Tensor) -> tuple[Tensor, Tensor]:
         """``y = retr(x, u)`` and ``v`` transported ``x -> y`` (the optimisers' move)."""
-        y = self.retr(x, u)
-        return y, self.transp(x, y, v)
+        self._points((x, "x"))
+        self._tangents((x, u, "u"), (x, v, "v"))
+        with V.trusted():
+            y = self.retr(x, u)
+            return y, self.transp(x, y, v)
 
     def expmap_transp(self, x: Tensor, u: Tensor, v: Tensor) -> tuple[Tensor, Tensor]:
         """``y = expmap(x, u)`` and ``v`` transported ``x -> y``."""
-        y = self.expmap(x, u)
-        return y, self.transp(x, y, v)
+        self._points((x, "x"))
+        self._tangents((x, u, "u"), (x, v, "v"))
+        with V.trusted():
+            y = self.expmap(x, u)
+            return y, self.transp(x, y, v)
 
     def _origin_tangent(self, g: Tensor) -> Tensor:
         """Gaussian ``g: (..., n)`` as a tangent vector at the origin with i.i.d. unit
@@ -222,8 +237,10 @@ class Manifold(nn.Module, ABC):
     ) -> Tensor:
         """Random tangent vectors at ``x: (..., n)``, i.i.d. ``N(0, std^2)`` coordinates in an
         orthonormal basis of the metric at ``x`` (a Gaussian at the origin, transported)."""
+        self._points((x, "x"))
         g = torch.randn(x.shape, generator=generator, dtype=x.dtype, device=x.device)
-        return self.transp0(x, std * self._origin_tangent(g))
+        with V.trusted():
+            return self.transp0(x, std * self._origin_tangent(g))
 
 
 class GyrovectorSpace(ABC):
