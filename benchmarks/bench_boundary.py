@@ -93,9 +93,7 @@ def _layouts() -> dict[str, Callable[[], None]]:
         "flat + batch (P, D)": lambda: layer(leaves["f"], batch=batch_full).sum().backward(),
         "edge_index (kNN graph given)": lambda: given(leaves["f"], edges).sum().backward(),
         "ragged: flat + batch": lambda: layer(flat_ragged, batch=batch_ragged).sum().backward(),
-        "ragged: dense + point_mask": lambda: layer(
-            leaves["d"], point_mask=mask
-        ).sum().backward(),
+        "ragged: dense + point_mask": lambda: layer(leaves["d"], point_mask=mask).sum().backward(),
     }
 
 

@@ -205,14 +205,17 @@ def _pair(xs: Tensor, ys: Tensor, s: Tensor) -> _Pair:
     ``m^2 = sinh^2(a / 2) + S_x S_y sin^2(theta / 2)`` with ``sinh(a) = sinh(s (r_x - r_y))
     = s (n_x^2 - n_y^2) / (n_x C_y + n_y C_x)`` and ``S_x S_y sin^2(theta/2) = (s^2/4)
     |sqrt(n_y/n_x) x_s - sqrt(n_x/n_y) y_s|^2``: two non-negative terms. ``m`` is the norm of
-    ``(sinh(a/2), (s/2) w)``, so ``m = 0`` (coincident points) has a zero gradient, and with the
-    norms floored at ``sqrt(finfo.tiny)`` the gradient at the origin is the exact one.
+    ``(sinh(a/2), (s/2) |w|)``, so ``m = 0`` (coincident points) has a zero gradient, and with
+    the norms floored at ``sqrt(finfo.tiny)`` the gradient at the origin is the exact one.
+    Eight passes over the ``(..., D)`` data (two norms, the difference, two fused dot
+    products, ``w`` in two ``addcmul``, its norm).
     """
     f = P._tiny(xs.dtype)
     nx, ny = _vn(xs), _vn(ys)
     Cx, Cy = _cosh_r(nx, s), _cosh_r(ny, s)
     delta = xs - ys  # exact for close points (Sterbenz)
-    dd = _dot(delta, xs + ys)
+    # n_x^2 - n_y^2 = <delta, x_s + y_s> = |delta|^2 + 2 <delta, y_s>: no cancellation
+    dd = (torch.linalg.vecdot(delta, delta) + 2.0 * torch.linalg.vecdot(delta, ys)).unsqueeze(-1)
     sh = s * dd / (nx * Cy + ny * Cx).clamp_min(f)  # sinh(s (r_x - r_y))
     t1 = sh / torch.sqrt(2.0 * (1.0 + torch.sqrt(1.0 + sh * sh)))  # sinh(s (r_x - r_y) / 2)
     # w = sqrt(n_y/n_x) x_s - sqrt(n_x/n_y) y_s. For radii within 3x of each other it is
@@ -226,10 +229,10 @@ def _pair(xs: Tensor, ys: Tensor, s: Tensor) -> _Pair:
     rs = rx + ry
     ax = torch.where(near, dn / (rx * rs), ry / rx)
     by = torch.where(near, dn / (ry * rs), -rx / ry)
-    w = near.to(xs.dtype) * delta + ax * xs + by * ys
-    half = (s / 2) * w
-    t1 = t1.expand(*half.shape[:-1], 1)
-    m = _vn(torch.cat([t1, half], dim=-1))
+    w = torch.addcmul(torch.addcmul(near.to(xs.dtype) * delta, ax, xs), by, ys)
+    half = (s / 2) * _vn(w)
+    t1, half = torch.broadcast_tensors(t1, half)
+    m = torch.linalg.vector_norm(torch.cat([t1, half], dim=-1), dim=-1, keepdim=True)
     return _Pair(m, nx, ny, Cx, Cy, dd)
 
 

@@ -239,25 +239,33 @@ def check_tangent_lorentz(
     """
     if not (force or active()) or u.numel() == 0:
         return
-    check_finite(u, name, "tangent vectors", force=True)
     work = torch.float32 if torch.finfo(u.dtype).bits < 32 else u.dtype
     xd, ud = x.detach().to(work), u.detach().to(work)
     s = sqrt_c.detach().to(work) if isinstance(sqrt_c, Tensor) else float(sqrt_c)
     tiny = torch.finfo(work).tiny
     n = torch.linalg.vector_norm(xd[..., 1:], dim=-1, keepdim=True)
     x0 = torch.hypot(torch.as_tensor(1.0 / s, dtype=work, device=x.device).expand_as(n), n)
-    # both scaled to entries <= 1 first (no overflow for large tangents at large radii)
-    xs = xd[..., 1:] / x0
-    un = ud / ud.abs().amax(dim=-1, keepdim=True).clamp_min(tiny)
-    mink = (xs * un[..., 1:]).sum(dim=-1, keepdim=True) - un[..., :1]
-    scale = torch.hypot(torch.ones_like(n), n / x0) * torch.linalg.vector_norm(
-        un, dim=-1, keepdim=True
+    # <x, u>_L / x0 = <x_s, u_s> / x0 - u0 against |x| |u| / x0: three passes, one sync
+    mink = torch.linalg.vecdot(xd[..., 1:], ud[..., 1:]).unsqueeze(-1) / x0 - ud[..., :1]
+    wide = torch.float64 if work != torch.float64 and u.device.type != "mps" else None
+    un2 = torch.linalg.vector_norm(ud, dim=-1, keepdim=True, dtype=wide).to(work)
+    scale = torch.hypot(torch.ones_like(n), n / x0) * un2
+    worst, big = (
+        float(t) for t in torch.stack([(mink.abs() / scale.clamp_min(tiny)).amax(), scale.amax()])
     )
-    rel = mink.abs() / scale.clamp_min(tiny)
-    worst = float(rel.amax())
     tol = radius_tolerance(u.dtype, u.shape[-1])
-    if worst <= tol:
+    if worst <= tol and math.isfinite(big):
         return
+    check_finite(u, name, "tangent vectors", force=True)
+    if not (math.isfinite(worst) and math.isfinite(big)):  # huge finite vectors: rescaled
+        un = ud / ud.abs().amax(dim=-1, keepdim=True).clamp_min(tiny)
+        mink = (xd[..., 1:] / x0 * un[..., 1:]).sum(dim=-1, keepdim=True) - un[..., :1]
+        scale = torch.hypot(torch.ones_like(n), n / x0) * torch.linalg.vector_norm(
+            un, dim=-1, keepdim=True
+        )
+        worst = float((mink.abs() / scale.clamp_min(tiny)).amax())
+        if worst <= tol:
+            return
     if at == "the origin":
         what, measure, base = f"{name}[..., 0] = 0", f"|{name}[..., 0]| / |{name}|", "origin"
     else:

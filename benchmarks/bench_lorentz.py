@@ -1,0 +1,111 @@
+"""pytest-benchmark: the ``Lorentz`` ops, hypergeo beside geoopt 0.5.1's ``Lorentz`` on the same
+tensors.
+
+Run: ``python -m pytest benchmarks/bench_lorentz.py --benchmark-enable -q``. As
+``bench_poincare.py``: each op has a ``<op> fwd`` and a ``<op> fwd+bwd`` group (forward, then
+``autograd.grad`` of the sum with respect to every tensor input), hypergeo and geoopt on the
+same inputs: points ``(8, 778, 65)`` float32 on the hyperboloid of curvature -1 (64 spatial
+features, geodesic radii about 2), neighbourhoods ``(8, 778, 16, 65)`` for the centroid.
+hypergeo runs with its value checks on (one reduction and host sync per point or tangent
+argument), as a user calls it; ``HYPERGEO_BENCH_VALIDATE=0`` switches them off
+(``hypergeo.set_default_validate_args(False)``) to time the kernels alone. The conftest prints
+the ratio table.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+
+import pytest
+import torch
+from torch import Tensor
+
+import hypergeo
+
+if os.environ.get("HYPERGEO_BENCH_VALIDATE", "1") == "0":
+    hypergeo.set_default_validate_args(False)
+
+geoopt = pytest.importorskip("geoopt", reason="geoopt (extra 'test') is the speed baseline")
+
+B, N, K, D = 8, 778, 16, 64
+
+_H = hypergeo.Lorentz(1.0)
+_G = geoopt.Lorentz(1.0)
+
+
+@pytest.fixture(scope="module")
+def data() -> dict[str, Tensor]:
+    gen = torch.Generator().manual_seed(0)
+
+    def pts(*shape: int) -> Tensor:
+        return _H.random_normal(*shape, D + 1, std=2.0 / D**0.5, generator=gen)
+
+    x = pts(B, N)
+    return {
+        "x": x,
+        "y": pts(B, N),
+        "u": _H.random_tangent(x, std=0.3, generator=gen),
+        "v": _H.random_tangent(x, std=0.3, generator=gen),
+        "u0": _H.transp0back(x, _H.random_tangent(x, std=0.3, generator=gen)),
+        "g": torch.randn(B, N, D + 1, generator=gen),
+        "xs": pts(B, N, K),
+    }
+
+
+# op -> (argument names, hypergeo call, geoopt call or None where geoopt has no such op)
+OPS: dict[str, tuple[tuple[str, ...], Callable[..., Tensor], Callable[..., Tensor] | None]] = {
+    "dist": (("x", "y"), _H.dist, _G.dist),
+    "dist0": (("x",), _H.dist0, _G.dist0),
+    "expmap": (("x", "u"), _H.expmap, _G.expmap),
+    "logmap": (("x", "y"), _H.logmap, _G.logmap),
+    "expmap0": (("u0",), _H.expmap0, _G.expmap0),
+    "logmap0": (("x",), _H.logmap0, _G.logmap0),
+    "inner": (("x", "u", "v"), _H.inner, lambda x, u, v: _G.inner(x, u, v)),
+    "norm": (("x", "u"), _H.norm, lambda x, u: _G.norm(u)),
+    "transp": (("x", "y", "u"), _H.transp, _G.transp),
+    "transp0": (("y", "u0"), _H.transp0, _G.transp0),
+    "proju": (("x", "g"), _H.proju, _G.proju),
+    "egrad2rgrad": (("x", "g"), _H.egrad2rgrad, lambda x, g: _G.egrad2rgrad(x, g.clone())),
+    "project": (("x",), _H.project, _G.projx),
+    "to_ball": (
+        ("x",),
+        _H.to_ball,
+        lambda x: geoopt.manifolds.lorentz.math.lorentz_to_poincare(x, _G.k),
+    ),
+    "centroid": (("xs",), _H.einstein_midpoint, None),
+}
+
+CASES = [
+    pytest.param(op, impl, id=f"{op}-{impl}")
+    for op in OPS
+    for impl in ("hypergeo", "geoopt")
+    if impl == "hypergeo" or OPS[op][2] is not None
+]
+
+
+def _setup(benchmark, data: dict[str, Tensor], op: str, impl: str, mode: str, grad: bool):
+    names, ours, theirs = OPS[op]
+    fn = ours if impl == "hypergeo" else theirs
+    args = [data[n].clone().requires_grad_(grad) for n in names]
+    benchmark.group = f"{op} {mode}"
+    benchmark.extra_info["impl"] = impl
+    return fn, args
+
+
+@pytest.mark.parametrize(("op", "impl"), CASES)
+def test_forward(benchmark, data: dict[str, Tensor], op: str, impl: str) -> None:
+    fn, args = _setup(benchmark, data, op, impl, "fwd", grad=False)
+    out = benchmark(fn, *args)
+    assert bool(torch.isfinite(out).all())
+
+
+@pytest.mark.parametrize(("op", "impl"), CASES)
+def test_forward_backward(benchmark, data: dict[str, Tensor], op: str, impl: str) -> None:
+    fn, args = _setup(benchmark, data, op, impl, "fwd+bwd", grad=True)
+
+    def step() -> tuple[Tensor, ...]:
+        return torch.autograd.grad(fn(*args).sum(), args, allow_unused=True)
+
+    grads = benchmark(step)
+    assert all(g is None or bool(torch.isfinite(g).all()) for g in grads)
