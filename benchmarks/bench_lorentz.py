@@ -71,7 +71,8 @@ OPS: dict[str, tuple[tuple[str, ...], Callable[..., Tensor], Callable[..., Tenso
     "to_ball": (
         ("x",),
         _H.to_ball,
-        lambda x: geoopt.manifolds.lorentz.math.lorentz_to_poincare(x, _G.k),
+        # geoopt narrows axis -dim = 1 for x0: right for 2-d inputs only
+        lambda x: geoopt.manifolds.lorentz.math.lorentz_to_poincare(x.reshape(-1, D + 1), _G.k),
     ),
     "centroid": (("xs",), _H.einstein_midpoint, None),
 }
