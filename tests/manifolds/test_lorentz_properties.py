@@ -108,7 +108,9 @@ def test_transport_commutes_with_isometries(dtype: torch.dtype, data: st.DataObj
     got = L.transp(bx, by, bu, c=c)
     ref = L.proju(by, (L.transp(x[:1], x[1:], u[:1], c=c).double() @ B.T).to(dtype), c=c)
     scale = float(L.norm(wide(x[:1], c), wide_tangent(x[:1], u[:1], c), c=c)) + 1.0 / math.sqrt(c)
-    tol = geodesic_tol(dtype, torch.cat([x, bx, by]), c) * math.sqrt(c) * scale
+    # B multiplies the rounding of the vectors it maps by up to its norm (e^|rapidity|)
+    amp = float(torch.linalg.matrix_norm(B, ord=2))
+    tol = geodesic_tol(dtype, torch.cat([x, bx, by]), c) * math.sqrt(c) * scale * amp
     diff = (got - ref).double()
     assert float(L.norm(wide(by, c), wide_tangent(by, diff, c), c=c)) <= tol
 
