@@ -273,7 +273,10 @@ def _radial(xs: Tensor, us: Tensor, s: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """``(a, u_perp, C_x)``: the radial coordinate ``a = <u_s, x_s/n_x>`` and the rest of a
     tangent vector; ``|u|_x^2 = |u_perp|^2 + a^2 / C_x^2`` without cancellation."""
     nx = _vn(xs)
-    xhat = xs / nx.clamp_min(P._tiny(xs.dtype))
+    # the unit radial direction, or 0 below the norm floor (where C_x = 1 and the split is moot:
+    # a clamped, non-unit direction there would skew |u|_x)
+    f = P._tiny(xs.dtype)
+    xhat = xs / torch.where(nx >= f, nx, torch.full_like(nx, math.inf))
     a = _dot(us, xhat)
     return a, us - a * xhat, _cosh_r(nx, s)
 

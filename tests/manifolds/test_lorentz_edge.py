@@ -162,3 +162,20 @@ def test_the_representable_range_is_refused_beyond_and_clamped_by_project() -> N
     # c < 1: the limit is on |x_1:| itself (its square overflows first), K whatever R = 1/s
     small = hypergeo.Lorentz(c=1e-6)
     small.check_point(small.project(torch.tensor([0.0, 1e20, 0.0])))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_points_below_the_norm_floor(dtype: torch.dtype) -> None:
+    """``|x_1:|`` below ``sqrt(finfo.tiny)`` (1e-19 / 1e-154): the radial split is skipped, not
+    taken along a clamped, non-unit direction (a hypothesis case: |log_x y|_x off by 1e-6)."""
+    tiny, tol = (1e-21, 1e-6) if dtype == torch.float32 else (2e-157, 1e-13)
+    x = torch.tensor([[1.0, tiny, 0.0]], dtype=torch.float64)
+    y = L.expmap0(torch.tensor([[0.0, 0.02, 0.01]], dtype=torch.float64), c=1.0)
+    x, y = L.project(x, c=1.0).to(dtype), y.to(dtype)
+    u = L.logmap(x, y, c=1.0)
+    torch.testing.assert_close(L.norm(x, u, c=1.0), L.dist(x, y, c=1.0), rtol=tol, atol=0.0)
+    torch.testing.assert_close(L.expmap(x, u, c=1.0), y, rtol=tol, atol=tol)
+    v = L.random_tangent(x, c=1.0, generator=torch.Generator().manual_seed(0))
+    torch.testing.assert_close(
+        L.inner(x, v, v, c=1.0), L.norm(x, v, c=1.0) ** 2, rtol=tol, atol=0.0
+    )
