@@ -10,7 +10,7 @@ from torch import Tensor
 
 from ..manifolds import Manifold
 from ..manifolds import validation as V
-from ._checks import check_manifold, check_on
+from ._checks import check_gyro_manifold, check_on
 
 __all__ = ["beta_concat", "beta_concat_scales"]
 
@@ -39,7 +39,7 @@ def beta_concat(xs: Sequence[Tensor], *, manifold: Manifold) -> Tensor:
     Shapes:
         ``x_i: (..., n_i)`` points (broadcasting leading axes) ``-> (..., sum n_i)``.
     """
-    check_manifold(manifold)
+    check_gyro_manifold(manifold, "beta_concat")
     if len(xs) == 0:
         raise ValueError("xs must hold at least one tensor, got an empty sequence")
     for i, x in enumerate(xs):

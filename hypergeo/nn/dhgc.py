@@ -11,7 +11,12 @@ from ..graph import knn_graph, knn_indices
 from ..graph.batch import check_batch, check_edge_index
 from ..manifolds import Manifold
 from ..manifolds import validation as V
-from ._checks import check_features, check_manifold, check_on, check_positive_int
+from ._checks import (
+    check_features,
+    check_gyro_manifold,
+    check_on,
+    check_positive_int,
+)
 from .activation import HypAct
 from .aggregation import edge_midpoint, neighbour_midpoint
 from .linear import MobiusLinear
@@ -100,7 +105,7 @@ class DHGC(nn.Module):
         self.in_dim = check_positive_int(in_dim, "in_dim")
         self.out_dim = check_positive_int(out_dim, "out_dim")
         self.k = None if k is None else check_positive_int(k, "k")
-        self.manifold = check_manifold(manifold)
+        self.manifold = check_gyro_manifold(manifold, "DHGC")
         self.add_self_loops = bool(add_self_loops)
         self.linear = MobiusLinear(in_dim, out_dim, self.manifold, bias=bias)
         self.act = HypAct(nn.LeakyReLU(0.2) if act is None else act, self.manifold, manifold_out)

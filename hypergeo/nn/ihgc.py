@@ -13,7 +13,7 @@ from ..manifolds import validation as V
 from ._checks import (
     check_feature_map,
     check_features,
-    check_manifold,
+    check_gyro_manifold,
     check_on,
     check_positive_int,
 )
@@ -111,7 +111,7 @@ class IHGC(nn.Module):
         self.deep_obj_dim = check_positive_int(deep_obj_dim, "deep_obj_dim")
         self.out_dim = check_positive_int(out_dim, "out_dim")
         self.k = check_positive_int(k, "k")
-        self.manifold = check_manifold(manifold)
+        self.manifold = check_gyro_manifold(manifold, "IHGC")
         self.proj_shallow = nn.Linear(shallow_dim, mesh_dim)
         self.proj_hand = nn.Linear(deep_hand_dim, mesh_dim)
         self.proj_obj = nn.Linear(deep_obj_dim, mesh_dim)

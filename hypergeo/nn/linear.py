@@ -10,7 +10,12 @@ from torch import Tensor, nn
 from ..manifolds import Manifold, PoincareBall
 from ..manifolds import validation as V
 from ..optim.parameter import ManifoldParameter
-from ._checks import check_features, check_manifold, check_on, check_positive_int
+from ._checks import (
+    check_features,
+    check_gyro_manifold,
+    check_on,
+    check_positive_int,
+)
 from ._fused import exp0_add
 
 __all__ = ["MobiusLinear"]
@@ -49,7 +54,7 @@ class MobiusLinear(nn.Module):
         super().__init__()
         self.in_features = check_positive_int(in_features, "in_features")
         self.out_features = check_positive_int(out_features, "out_features")
-        self.manifold = check_manifold(manifold)
+        self.manifold = check_gyro_manifold(manifold, "MobiusLinear")
         self.weight = nn.Parameter(torch.empty(out_features, in_features))
         if bias:
             self.bias: ManifoldParameter | None = ManifoldParameter(

@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from ..manifolds import Manifold
+from ..manifolds import validation as V
 
 __all__ = ["ManifoldOps", "foreign_ops", "hypergeo_ops", "missing_methods", "move"]
 
@@ -35,11 +36,19 @@ def move(
     rows whose transport is not finite then fall back to the gyration-free
     ``v lambda_x / lambda_y`` (exact when ``x``, ``y`` and the origin are collinear).
     """
-    y = manifold.expmap(x, u) if update == "expmap" else manifold.project(x + u)
-    if v is None:
-        return y, None
-    v_new = manifold.transp(x, y, v)
-    fallback = v * (manifold.lambda_x(x, keepdim=True) / manifold.lambda_x(y, keepdim=True))
+    # the optimiser's own iterates: no value checks (rounding in the moments must not make a
+    # tangency check refuse the step)
+    with V.trusted():
+        if update == "expmap":
+            y = manifold.expmap(x, u)
+        else:
+            y = manifold.retr(x, u) if hasattr(manifold, "retr") else manifold.project(x + u)
+        if v is None:
+            return y, None
+        v_new = manifold.transp(x, y, v)
+        if not hasattr(manifold, "lambda_x"):  # the gyration guard is the ball's
+            return y, v_new
+        fallback = v * (manifold.lambda_x(x, keepdim=True) / manifold.lambda_x(y, keepdim=True))
     finite = torch.isfinite(v_new).all(dim=-1, keepdim=True)
     return y, torch.where(finite, v_new, fallback)
 
