@@ -31,17 +31,14 @@ __all__ = ["GromovDelta", "gromov_delta", "shortest_path_lengths"]
 
 
 class GromovDelta(NamedTuple):
-    """Result of :func:`gromov_delta`.
+    """Result of :func:`gromov_delta`: ``(delta, diameter, relative, exact, num_points)``.
 
-    Attributes:
-        delta: the four-point ``delta`` (exact, or the largest over the sampled quadruples:
-            a lower bound).
-        diameter: the largest distance (exact for a distance matrix and for exact runs;
-            for a sampled graph or point set the largest distance from the sampled pool of
-            points to all points, a lower bound).
-        relative: ``2 delta / diameter`` in ``[0, 1]`` (0 when the diameter is 0).
-        exact: whether ``delta`` is exact.
-        num_points: the number of points ``N`` of the input.
+    ``delta`` is the four-point ``delta`` (exact, or the largest over the sampled quadruples:
+    a lower bound); ``diameter`` the largest distance (exact for a distance matrix and for
+    exact runs; for a sampled graph or point set the largest distance from the sampled pool
+    of points to all points, a lower bound); ``relative`` is ``2 delta / diameter`` in
+    ``[0, 1]`` (0 when the diameter is 0); ``exact`` says whether ``delta`` is exact;
+    ``num_points`` is the number of points ``N`` of the input.
     """
 
     delta: float
