@@ -7,11 +7,10 @@ from torch import Tensor
 
 from ..manifolds import poincare as P
 from ..manifolds import validation as V
-from ..manifolds.ball import PoincareBall
-from ..manifolds.euclidean import Euclidean
+from ..manifolds.base import Manifold
 from ..manifolds.precision import float32_math
 from .batch import check_batch
-from .knn import _check_k, _curvature, _prepare_flat, _search
+from .knn import _check_k, _prepare_flat, _ranking, _search
 
 FLOWS = ("source_to_target", "target_to_source")
 
@@ -25,13 +24,14 @@ def knn_graph(
     loop: bool = False,
     flow: str = "source_to_target",
     *,
-    manifold: PoincareBall | Euclidean,
+    manifold: Manifold,
 ) -> Tensor:
     r"""Geodesic kNN graph ``{(j -> i) : j among the k nearest points of i in its graph}``.
 
     PyTorch Geometric's ``torch_geometric.nn.knn_graph(x, k, batch, loop, flow)``, argument
     for argument (positional order included), with the geodesic distance of ``manifold``
-    (the ball of curvature ``-c``, or ``Euclidean()``) computed exactly by the search of
+    (the ball or the hyperboloid of curvature ``-c``, or ``Euclidean()``) computed exactly
+    by the search of
     :func:`hypergeo.knn`. ``x: (P, D)`` the points of all graphs stacked, ``batch: (P,)``
     int64 the graph of each point (any order; default one graph) ``-> edge_index: (2, E)``
     int64. With ``flow="source_to_target"`` ``edge_index[0]`` is the *source* = neighbour
@@ -57,13 +57,13 @@ def knn_graph(
         raise ValueError(f"flow must be one of {FLOWS}, got {flow!r}")
     if not isinstance(loop, bool):
         raise ValueError(f"loop must be True or False, got {loop!r}")
-    c = _curvature(manifold, x)
+    ranking = _ranking(manifold, x)
     n_pts = x.shape[0]
     if batch is None:
         batch = torch.zeros(n_pts, dtype=torch.int64, device=x.device)
     batch = check_batch(batch, n_pts, x.device)
     empty = torch.empty(2, 0, dtype=torch.int64, device=x.device)
-    q = _prepare_flat(x, k, None, c, manifold, not loop, None, batch, None, allow_fewer=True)
+    q = _prepare_flat(x, k, None, ranking, manifold, not loop, None, batch, None, allow_fewer=True)
     if n_pts == 0:
         return empty
     k_eff = min(k, q.y.shape[1] - int(not loop))

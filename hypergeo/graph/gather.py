@@ -6,19 +6,9 @@ import torch
 from torch import Tensor
 
 from ..manifolds import validation as V
+from ..manifolds.ranking import gather_rows as _gather_flat
 
-
-def _gather_flat(x: Tensor, idx: Tensor) -> Tensor:
-    """``out[b, n, j] = x[b, idx[b, n, j]]`` for ``x: (B, M, F)``, ``idx: (B, N, k)``.
-
-    One ``index_select`` on the flattened points (offset by ``b * M``); no ``(B, N, M, F)``
-    broadcast is built. Differentiable in ``x`` (the backward is an ``index_add``).
-    """
-    B, M, F = x.shape
-    offset = torch.arange(B, device=idx.device, dtype=idx.dtype).mul_(M).view(B, 1, 1)
-    flat = (idx + offset).reshape(-1)
-    out = x.reshape(B * M, F).index_select(0, flat)
-    return out.view(*idx.shape, F)
+__all__ = ["knn_gather"]
 
 
 def knn_gather(x: Tensor, idx: Tensor) -> Tensor:

@@ -16,12 +16,11 @@ from torch import Tensor
 
 from ..manifolds import poincare as P
 from ..manifolds import validation as V
-from ..manifolds.ball import PoincareBall
-from ..manifolds.euclidean import Euclidean
+from ..manifolds.base import Manifold
 from ..manifolds.precision import float32_math
+from ..manifolds.ranking import NeighbourRanking
 from .batch import Layout, check_batch, layout
-from .gather import _gather_flat
-from .search import conformal, search
+from .search import search
 
 
 class KNN(NamedTuple):
@@ -31,22 +30,23 @@ class KNN(NamedTuple):
     dist: Tensor
 
 
-def _curvature(manifold: object, like: Tensor) -> Tensor | None:
-    """The manifold's ``c`` as a 0-d tensor on ``like``'s device (``None`` for flat space).
+def _ranking(manifold: object, like: Tensor) -> NeighbourRanking:
+    """The manifold's kNN ranking (its ``_neighbour_ranking`` hook), ``ValueError`` for a
+    manifold without one (or not a manifold at all)."""
+    hook = getattr(manifold, "_neighbour_ranking", None) if isinstance(manifold, Manifold) else None
+    ranking = hook(like) if hook is not None else None
+    if ranking is None:
+        raise ValueError(
+            f"manifold must be a hypergeo.PoincareBall, hypergeo.Lorentz or hypergeo.Euclidean "
+            f"(a manifold with a geodesic kNN ranking), got {type(manifold).__name__}"
+        )
+    return ranking
 
-    In float64 where the device has it, so that a fixed ``c`` such as 0.3 is not rounded to
-    float32 (near the boundary ``L_x = 1 - c|x|^2`` amplifies that rounding 1000-fold); a 0-d
-    tensor does not promote the float32 tensors it multiplies. ``ValueError`` for other types.
-    """
-    if isinstance(manifold, PoincareBall):
-        wide = torch.float64 if like.device.type != "mps" else _work_dtype(like.dtype)
-        return manifold._curv(torch.empty((), dtype=wide, device=like.device))
-    if isinstance(manifold, Euclidean):
-        return None
-    raise ValueError(
-        f"manifold must be a hypergeo.PoincareBall or hypergeo.Euclidean, got "
-        f"{type(manifold).__name__}"
-    )
+
+def _pad_origin(x: Tensor, mask: Tensor, manifold: Manifold) -> Tensor:
+    """``x`` with its padding (``mask`` False) replaced by the manifold's origin."""
+    o = manifold.origin(x.shape[-1], dtype=x.dtype, device=x.device).detach()
+    return torch.where(mask.unsqueeze(-1), x, o)
 
 
 def _check_k(k: object) -> int:
@@ -66,26 +66,6 @@ def _work_dtype(dtype: torch.dtype) -> torch.dtype:
     return torch.float32 if torch.finfo(dtype).bits < 32 else dtype
 
 
-def neighbour_dist(
-    x: Tensor, y: Tensor, idx: Tensor, c: Tensor | None, dn: Tensor | None = None
-) -> Tensor:
-    """Exact ``d(x_i, y_idx[i, j])``: ``x: (B, N, D)``, ``y: (B, M, D)``, ``idx: (B, N, k)``
-    -> ``(B, N, k)``, from ``dn = |x_i - y_idx[i, j]|`` (direct differences, given by the
-    search) or, when ``x`` or ``y`` is tracked by autograd, recomputed differentiably.
-
-    The ``asinh`` kernel of :mod:`hypergeo.poincare` on ``|x - y|`` (zero gradient at
-    coincident points), with the conformal terms of :func:`~hypergeo.graph.search.conformal`.
-    """
-    # |x - y| does not depend on c: a learnable curvature alone keeps the search's values
-    if dn is None or (torch.is_grad_enabled() and (x.requires_grad or y.requires_grad)):
-        dn = P._norm(x.unsqueeze(-2) - _gather_flat(y, idx)).squeeze(-1)
-    if c is None:
-        return dn
-    sqrt_c = c.sqrt()
-    Ly = _gather_flat(conformal(y, sqrt_c), idx).squeeze(-1)
-    return P._dist_from_diff(dn, conformal(x, sqrt_c), Ly, sqrt_c)
-
-
 def sort_neighbours(idx: Tensor, dist: Tensor) -> tuple[Tensor, Tensor]:
     """Order each row of ``(..., k)`` neighbours by increasing distance."""
     dist, perm = dist.sort(dim=-1)
@@ -95,15 +75,14 @@ def sort_neighbours(idx: Tensor, dist: Tensor) -> tuple[Tensor, Tensor]:
 class _Query(NamedTuple):
     """A validated search: flattened batch, work-dtype points, curvature and options.
 
-    ``x: (B, N, D)``, ``y: (B, M, D)`` (dense; padded per graph for flat ragged input),
+    ``x: (B, N, n)``, ``y: (B, M, n)`` (dense; padded per graph for flat ragged input),
     ``valid: (B, M)`` the real reference points or ``None``; ``flat``: for flat input, the
     layouts of the queries and references to map the rows back, else ``None``.
     """
 
     x: Tensor
     y: Tensor
-    c: Tensor | None
-    cs: Tensor | None
+    ranking: NeighbourRanking
     k: int
     n: int
     batch: torch.Size
@@ -148,7 +127,7 @@ def _prepare(
     x: Tensor,
     k: int,
     y: Tensor | None,
-    manifold: PoincareBall | Euclidean,
+    manifold: Manifold,
     exclude_self: bool,
     chunk_size: int | None,
     batch_x: Tensor | None = None,
@@ -161,7 +140,7 @@ def _prepare(
     k = _check_k(k)
     if chunk_size is not None:
         chunk_size = _check_k(chunk_size)
-    c = _curvature(manifold, x)
+    ranking = _ranking(manifold, x)
     y_ = x if y is None else y
     if y_.dtype != x.dtype or y_.device != x.device:
         raise ValueError(
@@ -176,7 +155,7 @@ def _prepare(
             "points), not both"
         )
     if flat_input:
-        return _prepare_flat(x, k, y, c, manifold, exclude_self, chunk_size, batch_x, batch_y)
+        return _prepare_flat(x, k, y, ranking, manifold, exclude_self, chunk_size, batch_x, batch_y)
     if y is None and mask_y is not None:
         raise ValueError("mask_y was given without y; with y = x, pass mask_x only")
     if mask_x is not None:
@@ -194,11 +173,11 @@ def _prepare(
             f"shape {tuple(x.shape)} and y shape {tuple(y_.shape)}"
         )
     if mask_x is not None:  # padding: the origin, whatever the caller filled in
-        x = x.masked_fill(~mask_x.unsqueeze(-1), 0.0)
+        x = _pad_origin(x, mask_x, manifold)
         if y is None:
             y_ = x
     if mask_y is not None and y is not None:
-        y_ = y_.masked_fill(~mask_y.unsqueeze(-1), 0.0)
+        y_ = _pad_origin(y_, mask_y, manifold)
     manifold._points((x, "x"))
     if y is not None:
         manifold._points((y_, "y"))
@@ -211,16 +190,15 @@ def _prepare(
     work = _work_dtype(x.dtype)
     xf = x.to(work).expand(*batch, N, D).reshape(B, N, D)
     yf = xf if y is None else y_.to(work).expand(*batch, M, D).reshape(B, M, D)
-    cs = None if c is None else c.detach()
-    return _Query(xf, yf, c, cs, k, N, batch, exclude_self, chunk_size, valid, None)
+    return _Query(xf, yf, ranking, k, N, batch, exclude_self, chunk_size, valid, None)
 
 
 def _prepare_flat(
     x: Tensor,
     k: int,
     y: Tensor | None,
-    c: Tensor | None,
-    manifold: PoincareBall | Euclidean,
+    ranking: NeighbourRanking,
+    manifold: Manifold,
     exclude_self: bool,
     chunk_size: int | None,
     batch_x: Tensor | None,
@@ -254,18 +232,17 @@ def _prepare_flat(
     D = x.shape[-1]
     nx = int(lx.counts.max()) if G else 0
     ny = int(ly.counts.max()) if G else 0
-    dx = x.detach().new_zeros(G, nx, D, dtype=work)
+    dx = manifold.origin(G, nx, D, dtype=work, device=x.device).detach()  # padding: origin
     dx[bx, lx.local] = x.detach().to(work)
     if y is None:
         dy = dx
     else:
-        dy = x.detach().new_zeros(G, ny, D, dtype=work)
+        dy = manifold.origin(G, ny, D, dtype=work, device=x.device).detach()
         dy[by, ly.local] = y.detach().to(work)
     valid = torch.zeros(G, ny, dtype=torch.bool, device=x.device)
     valid[by, ly.local] = True
-    cs = None if c is None else c.detach()
     return _Query(
-        dx, dy, c, cs, k, nx, torch.Size([G]), exclude_self, chunk_size, valid, (bx, lx, ly)
+        dx, dy, ranking, k, nx, torch.Size([G]), exclude_self, chunk_size, valid, (bx, lx, ly)
     )
 
 
@@ -284,7 +261,7 @@ def _search(q: _Query) -> tuple[Tensor, Tensor, Tensor]:
     """Run the certified search of a prepared query: ``(idx, |x - y_idx|, t)``, each
     ``(B, N, k)`` (dense) or ``(P, k)`` with global indices (flat)."""
     with torch.no_grad():
-        idx, dn, t = search(q.x, q.y, q.k, q.cs, q.exclude_self, q.chunk_size, y_valid=q.valid)
+        idx, dn, t = search(q.x, q.y, q.k, q.ranking, q.exclude_self, q.chunk_size, y_valid=q.valid)
     if q.flat is not None:
         idx, dn, t = _flat_rows(q, idx, dn, t)
     return idx, dn, t
@@ -297,7 +274,7 @@ def knn(
     k: int,
     y: Tensor | None = None,
     *,
-    manifold: PoincareBall | Euclidean,
+    manifold: Manifold,
     exclude_self: bool = False,
     chunk_size: int | None = None,
     batch_x: Tensor | None = None,
@@ -309,7 +286,11 @@ def knn(
 
     ``d`` is the distance of ``manifold``: on a :class:`~hypergeo.PoincareBall` (curvature
     ``-c``, any ``c``, learnable included) ``d(x, y) = 2/s asinh(s|x - y| / sqrt(L_x L_y))``,
-    on :class:`~hypergeo.Euclidean` ``d = |x - y|``.
+    on :class:`~hypergeo.Lorentz` (the hyperboloid of curvature ``-c``, points ``(..., D+1)``
+    time coordinate first) ``d = (2/s) asinh(m)``, ``m = sinh(s d / 2)`` from the
+    cancellation-free kernel of :func:`hypergeo.lorentz.dist`, on :class:`~hypergeo.Euclidean`
+    ``d = |x - y|``. The same points in two models have the same neighbours: ``knn`` of
+    ``Lorentz(c).from_ball(p)`` equals ``knn`` of ``p`` on ``PoincareBall(c)`` (up to ties).
 
     Args:
         x: query points ``(..., N, D)``, or ``(P, D)`` flat with ``batch_x``.
@@ -317,7 +298,8 @@ def knn(
             ragged batch or masks, at most the candidates of the smallest graph.
         y: reference points ``(..., M, D)``, batch axes broadcastable with ``x``'s, or
             ``(Q, D)`` flat with ``batch_y``; default ``x`` itself.
-        manifold: a ``PoincareBall`` or ``Euclidean`` instance.
+        manifold: a ``PoincareBall``, ``Lorentz`` or ``Euclidean`` instance (any manifold
+            with a ``_neighbour_ranking`` hook, :mod:`hypergeo.manifolds.ranking`).
         exclude_self: never return ``j == i`` for query ``i`` (masked by index, so duplicates
             of the query at other indices are still found). Meant for ``y = x``.
         chunk_size: query rows per block of the search (default: a block of about ``2^22``
@@ -340,7 +322,8 @@ def knn(
 
     The search needs no transcendental function and never builds an ``(N, M)`` or
     ``(N, M, D)`` tensor: one matrix product per row block bounds the ranking score, a few
-    spare candidates are re-ranked exactly from direct differences, and any query whose
+    spare candidates are re-ranked exactly (direct differences on the ball, the distance
+    kernel on the hyperboloid), and any query whose
     ranking is not certified by the rounding bound is recomputed exactly (see
     :mod:`hypergeo.graph.search`). Raises ``ValueError`` for a bad ``k``, mismatched shapes,
     non-finite points or points off the manifold.
@@ -357,10 +340,10 @@ def knn(
     idx, dn, _ = _search(q)
     if q.flat is not None:  # distances on the flat points: (1, P, k) against (1, Q, D)
         y_ = x if y is None else y
-        dist = neighbour_dist(x.unsqueeze(0), y_.unsqueeze(0), idx.unsqueeze(0), q.c, dn[None])
+        dist = q.ranking.distances(x.unsqueeze(0), y_.unsqueeze(0), idx.unsqueeze(0), dn[None])
         idx, dist = sort_neighbours(idx, dist.squeeze(0))
         return KNN(idx, dist.to(x.dtype))
-    dist = neighbour_dist(q.x, q.y, idx, q.c, dn)
+    dist = q.ranking.distances(q.x, q.y, idx, dn)
     idx, dist = sort_neighbours(idx, dist)
     return KNN(idx.view(*q.batch, q.n, q.k), dist.to(x.dtype).view(*q.batch, q.n, q.k))
 
@@ -372,7 +355,7 @@ def knn_indices(
     k: int,
     y: Tensor | None = None,
     *,
-    manifold: PoincareBall | Euclidean,
+    manifold: Manifold,
     exclude_self: bool = False,
     chunk_size: int | None = None,
     sort: bool = True,

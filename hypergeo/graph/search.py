@@ -1,27 +1,32 @@
 r"""Certified candidate search for exact kNN (the engine behind :func:`hypergeo.knn`).
 
-On the ball of curvature ``-c`` the distance ``d(x, y) = 2/s asinh(s sqrt(delta))`` is
-increasing in ``delta = |x - y|^2 / (L_x L_y)``; for a fixed query ``x`` the factor ``L_x`` is
-common to all candidates, so neighbours are ranked by the *score* ``t_j = w_j |x - y_j|^2``
-with ``w_j = 1 / L_{y_j}`` (``w_j = 1`` in flat space). Per block of query rows:
+One engine for every model: the manifold's ``_neighbour_ranking`` hook
+(:mod:`hypergeo.manifolds.ranking`) gives a *ranking score* ``t`` that increases with the
+geodesic distance for a fixed query, augmented coordinates whose matrix product bounds it,
+and its exact evaluation. On the ball of curvature ``-c`` ``t_j = w_j |x - y_j|^2`` with
+``w_j = 1 / L_{y_j}`` (``d = 2/s asinh(s sqrt(delta))`` increases with ``delta = |x - y|^2 /
+(L_x L_y)``, and ``L_x`` is common to all candidates; ``w_j = 1`` in flat space); on the
+hyperboloid ``t = sinh^2(s d / 2)`` as a sum of a radial and an angular term. Per block of
+query rows:
 
-1. one batched matrix product of augmented coordinates (centred at the mean of ``y``) gives
-   ``lb_j = w_j (|x|^2 + |y_j|^2 - 2<x, y_j>) - 2 g0 W_j``, ``W_j = w_j (|x| + |y_j|)^2``,
-   where ``g0 W_j`` bounds the rounding of the expanded form (``poincare._gram_error``); so
-   ``lb_j <= t_j`` rigorously, with no transcendental function and no ``(N, M, D)`` tensor;
+1. one batched matrix product of the augmented coordinates gives ``lb_j <= t_j`` rigorously
+   (the rounding bound of the expanded form folded in: ``poincare._gram_error``), with no
+   transcendental function and no ``(N, M, D)`` tensor;
 2. the ``k + SPARE`` smallest ``lb`` are kept as candidates (:func:`~.select.smallest_k`,
    exact like ``torch.topk`` and faster): every other point has ``t >= lb >=`` the largest
    candidate ``lb``;
-3. the candidates are re-ranked by exact scores from direct differences (one fused
-   ``torch.cdist`` on the gathered candidates), and the ``k`` best are *certified* when their
-   largest exact score does not exceed the largest candidate ``lb``;
-4. uncertified rows (near-duplicate clusters, ties) are searched exhaustively from direct
-   differences.
+3. the candidates are re-ranked by exact scores (ball and flat: one fused ``torch.cdist``
+   of direct differences on the gathered candidates; hyperboloid: the cancellation-free
+   distance kernel of :mod:`hypergeo.lorentz`), and the ``k`` best are *certified* when
+   their largest exact score, allowing for its rounding, does not exceed the largest
+   candidate ``lb``;
+4. uncertified rows (near-duplicate clusters, ties) are searched exhaustively from the
+   exact scores.
 
 The result is the exact set of ``k`` nearest neighbours (up to the rounding of the exact
-scores, i.e. ties), never an approximation. Scores and distances use the conformal term
-evaluated in float64 for float32 points (``O(N D)``, cheap), so neighbours near the boundary
-keep float32 accuracy.
+scores, i.e. ties), never an approximation. The per-point terms (the ball's conformal
+factor, the hyperboloid's radii and directions) are evaluated in float64 for float32 points
+(``O(N D)``, cheap), so neighbours near the boundary / far out keep float32 accuracy.
 """
 
 from __future__ import annotations
@@ -30,9 +35,11 @@ import torch
 from torch import Tensor
 
 from ..manifolds import poincare as P
+from ..manifolds.ranking import RERANK_ELEMS, NeighbourRanking, Operands, conformal, direct_norm
 from ._parallel import run_blocks, workers
-from .gather import _gather_flat
 from .select import smallest_k
+
+__all__ = ["BLOCK_ELEMS", "RERANK_ELEMS", "SPARE", "conformal", "direct_norm", "search"]
 
 #: Spare candidates kept beyond ``k`` by the matrix-product search.
 SPARE = 4
@@ -40,96 +47,39 @@ SPARE = 4
 BLOCK_ELEMS = 2**22
 #: Smallest block of scores handed to a worker thread (see :mod:`._parallel`).
 MIN_PARALLEL_ELEMS = 2**18
-#: Coordinates per sub-block of the exact re-rank (4 MiB of float32: within a CPU's last-level
-#: cache; 1 MiB blocks measured 10-20% slower at DHANet sizes, from the Python loop).
-RERANK_ELEMS = 2**20
-
-
-def conformal(x: Tensor, sqrt_c: Tensor) -> Tensor:
-    """``L_x = (1 - s|x|)(1 + s|x|)`` (``poincare._conformal``), evaluated in float64 when
-    ``x`` is in a lower precision (and the device has float64), returned in ``x``'s dtype.
-
-    ``x: (..., D) -> (..., 1)``. Removes the ``1 / (1 - |x|)`` amplification of the rounding
-    of ``|x|`` near the boundary. Floored at ``finfo(x.dtype).eps`` like the kernel, so a
-    point on the boundary counts as one rounding step inside. Differentiable in ``x`` and
-    ``sqrt_c``.
-    """
-    if x.dtype == torch.float64 or x.device.type == "mps":
-        return P._conformal(x, sqrt_c.to(x.dtype))
-    n = torch.linalg.vector_norm(x, dim=-1, keepdim=True, dtype=torch.float64)  # no f64 copy
-    L = P._conformal_of_norm(n, sqrt_c.double()).to(x.dtype)
-    return L.clamp_min(torch.finfo(x.dtype).eps)
-
-
-def direct_norm(x: Tensor, y: Tensor) -> Tensor:
-    """``|x_i - y_j|`` from direct differences, fused (no ``(..., N, M, D)`` temporary).
-
-    ``x: (B, N, D)``, ``y: (B, M, D) -> (B, N, M)``; not differentiable at ``x_i = y_j``, so
-    only used without autograd.
-    """
-    return torch.cdist(x, y, compute_mode="donot_use_mm_for_euclid_dist")
-
-
-class Operands:
-    """Precomputed, detached operands of one search: ``x: (B, N, D)``, ``y: (B, M, D)``."""
-
-    def __init__(
-        self, x: Tensor, y: Tensor, c: Tensor | None, exclude_self: bool, invalid: Tensor | None
-    ) -> None:
-        self.x, self.y = x, y
-        self.exclude_self, self.invalid = exclude_self, invalid
-        dtype, D = x.dtype, x.shape[-1]
-        self.u = torch.finfo(dtype).eps / 2
-        g = 2.0 * P._gram_error(dtype, D)
-        centre = y.mean(dim=1, keepdim=True)
-        xc, yc = x - centre, y - centre
-        nx = torch.linalg.vector_norm(xc, dim=-1, keepdim=True)  # (B, N, 1)
-        ny = torch.linalg.vector_norm(yc, dim=-1, keepdim=True)  # (B, M, 1)
-        if c is None:
-            self.w = None
-            w = torch.ones_like(ny)
-        else:
-            w = 1.0 / conformal(y, c.sqrt())  # (B, M, 1)
-            self.w = w
-        one = torch.ones_like(nx)
-        self.xa = torch.cat([xc, nx * nx * (1 - g), one, nx], dim=-1)  # (B, N, D + 3)
-        self.yaT = torch.cat(
-            [-2.0 * w * yc, w, w * ny * ny * (1 - g), -2.0 * g * w * ny], dim=-1
-        ).transpose(1, 2)  # (B, D + 3, M)
-
-    def score(self, dn: Tensor, w: Tensor | None) -> Tensor:
-        """Exact ranking score ``w |x - y|^2`` from ``|x - y|`` and the gathered weights."""
-        sq = dn * dn
-        return sq if w is None else sq * w
 
 
 def search(
     x: Tensor,
     y: Tensor,
     k: int,
-    c: Tensor | None,
+    ranking: NeighbourRanking,
     exclude_self: bool,
     chunk_size: int | None = None,
     y_valid: Tensor | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """The ``k`` nearest ``y`` of each ``x``: ``(idx, |x - y_idx|, t)``, all ``(B, N, k)``, with
-    ``t`` the exact ranking scores (increasing with the distance for a fixed query).
+    """The ``k`` nearest ``y`` of each ``x``: ``(idx, aux, t)``, all ``(B, N, k)``, with
+    ``t`` the exact ranking scores (increasing with the distance for a fixed query) and
+    ``aux`` the model's by-product that :meth:`~hypergeo.manifolds.ranking.NeighbourRanking.
+    distances` turns into distances (``|x - y|`` on the ball and in flat space, the
+    half-chord ``m`` on the hyperboloid).
 
-    ``x: (B, N, D)``, ``y: (B, M, D)`` detached, ``c`` a detached 0-d tensor or ``None``
-    (flat); ``exclude_self`` masks ``j == i``; ``y_valid: (B, M)`` bool marks the real points
-    of padded ragged batches (a row with fewer than ``k`` real candidates is completed with
-    invalid ones). The neighbours of a row are in no particular order. Requires
-    ``k <= M - exclude_self``. Memory per block: ``O(rows * M)`` scores (``BLOCK_ELEMS``).
+    ``x: (B, N, n)``, ``y: (B, M, n)`` detached, ``ranking`` the manifold's
+    (``manifold._neighbour_ranking``); ``exclude_self`` masks ``j == i``; ``y_valid: (B, M)``
+    bool marks the real points of padded ragged batches (a row with fewer than ``k`` real
+    candidates is completed with invalid ones). The neighbours of a row are in no particular
+    order. Requires ``k <= M - exclude_self``. Memory per block: ``O(rows * M)`` scores
+    (``BLOCK_ELEMS``).
     """
     B, N, _ = x.shape
     M = y.shape[1]
     invalid = None if y_valid is None else ~y_valid
-    ops = Operands(x, y, c, exclude_self, invalid)
+    ops = ranking.operands(x, y, invalid)
     available = M - int(exclude_self)
     kk = min(k + SPARE, available)
     inf = float("inf")
     out = torch.empty(B, N, k, dtype=torch.int64, device=x.device)
-    out_dn = torch.empty(B, N, k, dtype=x.dtype, device=x.device)
+    out_aux = torch.empty(B, N, k, dtype=x.dtype, device=x.device)
     out_t = torch.empty(B, N, k, dtype=x.dtype, device=x.device)
     nw = workers(x.device)
     blocks = _blocks(B, N, max(M, kk), chunk_size, nw)
@@ -143,23 +93,23 @@ def search(
             lb.diagonal(offset=r0, dim1=1, dim2=2).fill_(inf)
         lbk, cand = smallest_k(lb, kk)
         del lb
-        dn = _candidate_norms(x[b0:b1, r0:r1], y[b0:b1], cand)
-        w = None if ops.w is None else _gather_flat(ops.w[b0:b1], cand).squeeze(-1)
-        t = ops.score(dn, w).masked_fill_(torch.isinf(lbk), inf)  # masked: self, padding
+        t, aux = ops.candidates(b0, b1, r0, r1, cand)
+        t = t.masked_fill_(torch.isinf(lbk), inf)  # masked: self, padding
         tk, pos = t.topk(k, dim=-1, largest=False, sorted=False)
-        out[b0:b1, r0:r1] = cand.gather(-1, pos)
-        out_dn[b0:b1, r0:r1] = dn.gather(-1, pos)
+        idx_k, aux_k = cand.gather(-1, pos), aux.gather(-1, pos)
+        out[b0:b1, r0:r1] = idx_k
+        out_aux[b0:b1, r0:r1] = aux_k
         out_t[b0:b1, r0:r1] = tk
         if kk < available:
             # every point left out has t >= its lb >= the largest candidate lb
-            ok = tk.amax(dim=-1) * (1 + 8 * ops.u) <= lbk.amax(dim=-1)
+            ok = ops.certified(tk, aux_k, idx_k, lbk, b0, r0)
             if not bool(ok.all()):
                 bl, il = (~ok).nonzero(as_tuple=True)
-                exhaustive(ops, bl + b0, il + r0, k, (out, out_dn, out_t))
+                exhaustive(ops, bl + b0, il + r0, k, (out, out_aux, out_t), exclude_self, invalid)
 
     with P._full_precision_matmul():  # set once: the precision is process-wide
         run_blocks(run, blocks, nw)
-    return out, out_dn, out_t
+    return out, out_aux, out_t
 
 
 def _blocks(
@@ -180,50 +130,36 @@ def _blocks(
     ]
 
 
-def _candidate_norms(x: Tensor, y: Tensor, cand: Tensor) -> Tensor:
-    """``|x_i - y_cand[i, j]|`` for ``x: (b, n, D)``, ``y: (b, M, D)``, ``cand: (b, n, kk)``.
-
-    Gathers and reduces in sub-blocks of about ``RERANK_ELEMS`` coordinates, so that the
-    gathered candidates stay in cache (4x faster than one large gather on a CPU).
-    """
-    b, n, kk = cand.shape
-    D = x.shape[-1]
-    flat = (cand + torch.arange(b, device=cand.device).mul_(y.shape[1]).view(b, 1, 1)).view(-1, kk)
-    xs, ys = x.reshape(b * n, 1, D), y.reshape(-1, D)
-    step = max(1, RERANK_ELEMS // (kk * D))
-    out = torch.empty(b * n, kk, dtype=x.dtype, device=x.device)
-    for q0 in range(0, b * n, step):
-        q1 = min(b * n, q0 + step)
-        yc = ys.index_select(0, flat[q0:q1].reshape(-1)).view(q1 - q0, kk, D)
-        out[q0:q1] = direct_norm(xs[q0:q1], yc).view(q1 - q0, kk)
-    return out.view(b, n, kk)
-
-
 def exhaustive(
-    ops: Operands, b: Tensor, i: Tensor, k: int, outs: tuple[Tensor, Tensor, Tensor]
+    ops: Operands,
+    b: Tensor,
+    i: Tensor,
+    k: int,
+    outs: tuple[Tensor, Tensor, Tensor],
+    exclude_self: bool,
+    invalid: Tensor | None,
 ) -> None:
-    """Exact kNN of the rows ``(b, i)`` against all ``M`` points from direct differences,
-    written into ``outs = (idx, |x - y_idx|, t)``.
+    """Exact kNN of the rows ``(b, i)`` against all ``M`` points from the exact scores,
+    written into ``outs = (idx, aux, t)``.
 
-    Rows are grouped by batch element and blocked to ``BLOCK_ELEMS`` scores.
+    Rows are grouped by batch element and blocked to ``BLOCK_ELEMS`` scores (divided by the
+    model's temporaries per pair).
     """
     inf = float("inf")
-    out, out_dn, out_t = outs
+    out, out_aux, out_t = outs
     M = ops.y.shape[1]
-    step = max(1, BLOCK_ELEMS // max(1, M))
+    step = max(1, BLOCK_ELEMS // max(1, M * ops.pair_width))
     for bb in torch.unique(b).tolist():
         rows = i[b == bb]
         for q0 in range(0, rows.numel(), step):
             iq = rows[q0 : q0 + step]
-            dn = direct_norm(ops.x[bb, iq].unsqueeze(0), ops.y[bb : bb + 1]).squeeze(0)
-            w = None if ops.w is None else ops.w[bb].view(1, M)
-            t = ops.score(dn, w)
-            if ops.exclude_self:
+            t, aux = ops.rows(bb, iq)
+            if exclude_self:
                 mine = (iq < M).nonzero(as_tuple=True)[0]
                 t[mine, iq[mine]] = inf
-            if ops.invalid is not None:
-                t = t.masked_fill(ops.invalid[bb].view(1, M), inf)
+            if invalid is not None:
+                t = t.masked_fill(invalid[bb].view(1, M), inf)
             tk, pos = smallest_k(t, k)
             out[bb, iq] = pos
-            out_dn[bb, iq] = dn.gather(-1, pos)
+            out_aux[bb, iq] = aux.gather(-1, pos)
             out_t[bb, iq] = tk

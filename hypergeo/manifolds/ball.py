@@ -9,6 +9,7 @@ from . import poincare as P
 from . import validation as V
 from .base import GyrovectorSpace, HyperbolicManifold, _size, inverse_softplus
 from .precision import float32_math
+from .ranking import ConformalRanking
 
 __all__ = ["PoincareBall", "inverse_softplus"]
 
@@ -36,6 +37,10 @@ class PoincareBall(HyperbolicManifold, GyrovectorSpace):
     """
 
     _space = "the ball"
+
+    def _neighbour_ranking(self, like: Tensor) -> ConformalRanking:
+        """``t = |x - y|^2 / L_y`` (:class:`~hypergeo.manifolds.ranking.ConformalRanking`)."""
+        return ConformalRanking(self._wide_curv(like))
 
     def check_point(self, x: Tensor, name: str = "x") -> Tensor:
         """Raise ``ValueError`` naming ``name`` unless ``x: (..., D)`` is finite and

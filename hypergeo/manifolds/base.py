@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
@@ -30,6 +31,9 @@ from torch import Tensor, nn
 
 from . import poincare as P
 from . import validation as V
+
+if TYPE_CHECKING:
+    from .ranking import NeighbourRanking
 
 __all__ = ["GyrovectorSpace", "HyperbolicManifold", "Manifold", "inverse_softplus"]
 
@@ -212,6 +216,14 @@ class Manifold(nn.Module, ABC):
             y = self.expmap(x, u)
             return y, self.transp(x, y, v)
 
+    # --- hooks of the graph and layer code (private: a new model implements them) ----------
+
+    def _neighbour_ranking(self, like: Tensor) -> NeighbourRanking | None:
+        """The model's kNN ranking (:mod:`hypergeo.manifolds.ranking`) for points like
+        ``like``, which :func:`hypergeo.knn`, ``knn_indices``, ``knn_graph`` and every dynamic
+        graph search through; ``None`` (the default): the model has no geodesic kNN."""
+        return None
+
     def _origin_tangent(self, g: Tensor) -> Tensor:
         """Gaussian ``g: (..., n)`` as a tangent vector at the origin with i.i.d. unit
         coordinates in an orthonormal basis of the metric (flat at the origin by default)."""
@@ -320,6 +332,13 @@ class HyperbolicManifold(Manifold):
         if self.raw_c is not None:
             return F.softplus(self.raw_c).to(dtype=like.dtype, device=like.device)
         return torch.tensor(self._c_value, dtype=like.dtype, device=like.device)
+
+    def _wide_curv(self, like: Tensor) -> Tensor:
+        """``c`` as a 0-d tensor on ``like``'s device, in float64 where the device has it (a
+        0-d tensor does not promote the float32 tensors it multiplies)."""
+        from .ranking import wide_dtype
+
+        return self._curv(torch.empty((), dtype=wide_dtype(like), device=like.device))
 
     def extra_repr(self) -> str:
         value = float(self.c.detach()) if self.learnable else self._c_value

@@ -9,6 +9,7 @@ from . import poincare as P
 from . import validation as V
 from .base import GyrovectorSpace, Manifold, _size
 from .precision import float32_math
+from .ranking import ConformalRanking
 
 
 class Euclidean(Manifold, GyrovectorSpace):
@@ -30,6 +31,10 @@ class Euclidean(Manifold, GyrovectorSpace):
         P._check_point(x, name)
         V.check_finite(x, name, "points", force=True)
         return x
+
+    def _neighbour_ranking(self, like: Tensor) -> ConformalRanking:
+        """``t = |x - y|^2`` (:class:`~hypergeo.manifolds.ranking.ConformalRanking`, flat)."""
+        return ConformalRanking(None)
 
     @float32_math
     def mobius_add(self, x: Tensor, y: Tensor) -> Tensor:

@@ -11,6 +11,7 @@ from . import poincare as P
 from . import validation as V
 from .base import HyperbolicManifold, _size
 from .precision import float32_math
+from .ranking import HyperboloidRanking
 
 __all__ = ["Lorentz"]
 
@@ -44,6 +45,10 @@ class Lorentz(HyperbolicManifold):
     """
 
     _space = "the hyperboloid"
+
+    def _neighbour_ranking(self, like: Tensor) -> HyperboloidRanking:
+        """``t = sinh^2(s d / 2)`` (:class:`~hypergeo.manifolds.ranking.HyperboloidRanking`)."""
+        return HyperboloidRanking(self._wide_curv(like))
 
     def check_point(self, x: Tensor, name: str = "x") -> Tensor:
         """Raise ``ValueError`` naming ``name`` unless ``x: (..., D+1)`` is finite, ``x0 > 0``

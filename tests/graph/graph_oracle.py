@@ -66,3 +66,68 @@ def clusters(
     pts = pts.reshape(*batch, n_centres * per, dim)
     perm = torch.randperm(n_centres * per, generator=gen)
     return pts[..., perm, :]
+
+
+# --------------------------------------------------------------------------------------------
+# the hyperboloid (points (..., D + 1), time coordinate first, read from their spatial part)
+# --------------------------------------------------------------------------------------------
+
+
+def lorentz_dist_matrix(x: Tensor, y: Tensor, c: float) -> Tensor:
+    """``(..., N, D+1), (..., M, D+1) -> (..., N, M)`` float64 distances on the hyperboloid.
+
+    From direct differences of the spatial parts: ``sinh^2(s d / 2) = (c/4) (|x_s - y_s|^2 -
+    c <x_s - y_s, x_s + y_s>^2 / (C_x + C_y)^2)`` (``C = sqrt(1 + c|x_s|^2) = s x0``: the
+    Minkowski chord ``|x - y|_L^2 = |x_s - y_s|^2 - (x0 - y0)^2`` with ``x0 - y0`` written
+    without cancellation), then ``d = 2/s asinh(sqrt(.))``. Accurate to ``1e-16 C^2`` relative,
+    far below float32 resolution at the radii of the tests.
+    """
+    s = math.sqrt(c)
+    xs, ys = x[..., 1:].double().unsqueeze(-2), y[..., 1:].double().unsqueeze(-3)
+    delta = xs - ys
+    Cx = torch.sqrt(1 + c * (xs * xs).sum(-1))
+    Cy = torch.sqrt(1 + c * (ys * ys).sum(-1))
+    dt = (delta * (xs + ys)).sum(-1) * s / (Cx + Cy)  # s (x0 - y0)
+    m2 = (c / 4) * ((delta * delta).sum(-1) - dt * dt)
+    return 2 / s * torch.asinh(m2.clamp_min(0).sqrt())
+
+
+def on_hyperboloid(spatial: Tensor, c: float) -> Tensor:
+    """Points ``(..., D+1)`` with the given spatial parts ``(..., D)`` (float64)."""
+    x0 = torch.sqrt(1 / c + (spatial * spatial).sum(-1, keepdim=True))
+    return torch.cat([x0, spatial], dim=-1)
+
+
+def hyperboloid_points(
+    gen: torch.Generator, shape: tuple[int, ...], c: float, lo: float, hi: float
+) -> Tensor:
+    """Points ``shape = (..., D+1)`` with ``s d(o, x)`` uniform in ``[lo, hi]`` (float64)."""
+    v = torch.randn((*shape[:-1], shape[-1] - 1), generator=gen, dtype=torch.float64)
+    v = v / torch.linalg.vector_norm(v, dim=-1, keepdim=True)
+    rho = lo + (hi - lo) * torch.rand((*shape[:-1], 1), generator=gen, dtype=torch.float64)
+    return on_hyperboloid(torch.sinh(rho) * v / math.sqrt(c), c)
+
+
+def hyperboloid_clusters(
+    gen: torch.Generator, n_centres: int, per: int, dim: int, c: float, hi: float, offset: float
+) -> Tensor:
+    """``n_centres * per`` near-duplicates ``(N, dim + 1)``: centres with ``s d(o, x) <= hi``,
+    spatial offsets of ``offset`` times the centre's ``x0`` (a geodesic spread of about
+    ``offset``)."""
+    centres = hyperboloid_points(gen, (n_centres, dim + 1), c, 0.0, hi)
+    noise = torch.randn((n_centres, per, dim), generator=gen, dtype=torch.float64)
+    sp = centres[:, None, 1:] + offset * centres[:, None, :1] * noise
+    pts = on_hyperboloid(sp.reshape(n_centres * per, dim), c)
+    return pts[torch.randperm(n_centres * per, generator=gen)]
+
+
+def hyperboloid_rays(
+    gen: torch.Generator, n_rays: int, per: int, dim: int, c: float, lo: float, hi: float
+) -> Tensor:
+    """``n_rays * per`` points on a few geodesic rays from the origin (nearly radial
+    neighbours, the hardest pairs of the hyperboloid's distance kernel), ``(N, dim + 1)``."""
+    v = torch.randn((n_rays, 1, dim), generator=gen, dtype=torch.float64)
+    v = v / torch.linalg.vector_norm(v, dim=-1, keepdim=True)
+    rho = lo + (hi - lo) * torch.rand((n_rays, per, 1), generator=gen, dtype=torch.float64)
+    pts = on_hyperboloid((torch.sinh(rho) * v / math.sqrt(c)).reshape(-1, dim), c)
+    return pts[torch.randperm(n_rays * per, generator=gen)]
