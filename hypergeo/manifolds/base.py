@@ -216,6 +216,25 @@ class Manifold(nn.Module, ABC):
             y = self.expmap(x, u)
             return y, self.transp(x, y, v)
 
+    # --- features: Euclidean coordinates of tangent vectors at the origin ------------------
+
+    def ambient_dim(self, dim: int) -> int:
+        """The size ``n`` of the points of a ``dim``-dimensional space in this model: ``dim``
+        on the ball and in flat space, ``dim + 1`` on the hyperboloid. Layers are sized by
+        ``dim`` and take points ``(..., ambient_dim(dim))``."""
+        return dim
+
+    def expmap0_features(self, v: Tensor) -> Tensor:
+        """Points from Euclidean features: ``exp_0`` of the tangent vector at the origin with
+        coordinates ``v: (..., D)`` ``-> (..., ambient_dim(D))`` (``expmap0`` itself on the
+        ball and in flat space; the hyperboloid pads the zero time coordinate)."""
+        return self.expmap0(v)
+
+    def logmap0_features(self, x: Tensor) -> Tensor:
+        """Euclidean features of points, the inverse of :meth:`expmap0_features`:
+        ``x: (..., ambient_dim(D)) -> (..., D)``."""
+        return self.logmap0(x)
+
     # --- hooks of the graph and layer code (private: a new model implements them) ----------
 
     def _neighbour_ranking(self, like: Tensor) -> NeighbourRanking | None:

@@ -228,6 +228,35 @@ class Lorentz(HyperbolicManifold):
 
     centroid = einstein_midpoint
 
+    # --- features ------------------------------------------------------------------------
+
+    def ambient_dim(self, dim: int) -> int:
+        """``dim + 1``: points of ``H^dim`` have ``dim + 1`` coordinates, the time one first."""
+        return dim + 1
+
+    @float32_math
+    def expmap0_features(self, v: Tensor) -> Tensor:
+        """``exp_o((0, v))`` of Euclidean features ``v: (..., D) -> (..., D+1)``.
+
+        The tangent space at the origin is ``{(0, v)}`` with the Euclidean metric, so ``v``
+        are orthonormal coordinates: the same point as ``PoincareBall.expmap0(v / 2)`` (the
+        ball's metric at its origin is ``4 g^E``). Identity Jacobian at ``v = 0``."""
+        P._check_point(v, "v")
+        if V.active():
+            V.check_finite(v, "v", "tangent vectors")
+        return L._expmap0(torch.cat([torch.zeros_like(v[..., :1]), v], dim=-1), self._curv(v))
+
+    @float32_math
+    def logmap0_features(self, x: Tensor) -> Tensor:
+        """The spatial part of ``log_o(x)``: ``x: (..., D+1) -> (..., D)`` Euclidean features,
+        ``asinh(s|x_1:|) x_1: / (s|x_1:|)`` (twice ``PoincareBall.logmap0`` of the same
+        point)."""
+        L._check_point(x, "x")
+        self._points((x, "x"))
+        xs = x[..., 1:]
+        S = self._curv(x).sqrt() * P._norm(xs)
+        return (torch.asinh(S) / S) * xs
+
     def _origin_tangent(self, g: Tensor) -> Tensor:
         return torch.cat([torch.zeros_like(g[..., :1]), g[..., 1:]], dim=-1)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from torch import Tensor
 
-from ..manifolds import GyrovectorSpace, Manifold
+from ..manifolds import Manifold
 from ..manifolds import validation as V
 
 
@@ -12,23 +12,10 @@ def check_manifold(manifold: object, name: str = "manifold") -> Manifold:
     """Return ``manifold`` if it is a hypergeo :class:`~hypergeo.Manifold`, else raise."""
     if not isinstance(manifold, Manifold):
         raise ValueError(
-            f"{name} must be a hypergeo Manifold (PoincareBall(...) or Euclidean()), got "
-            f"{type(manifold).__name__}"
+            f"{name} must be a hypergeo Manifold (PoincareBall(...), Lorentz(...) or "
+            f"Euclidean()), got {type(manifold).__name__}"
         )
     return manifold
-
-
-def check_gyro_manifold(manifold: object, layer: str, name: str = "manifold") -> Manifold:
-    """:func:`check_manifold` for layers built on Möbius operations: the manifold must also be
-    a :class:`~hypergeo.manifolds.GyrovectorSpace` (the ball or flat space)."""
-    m = check_manifold(manifold, name)
-    if not isinstance(m, GyrovectorSpace):
-        raise ValueError(
-            f"{name} must be a gyrovector manifold (PoincareBall(...) or Euclidean()) for "
-            f"{layer}, which is built on Möbius operations; got {type(m).__name__} (its "
-            "points can be converted exactly, e.g. Lorentz().to_ball(x))"
-        )
-    return m
 
 
 def check_positive_int(value: object, name: str) -> int:

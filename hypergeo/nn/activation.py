@@ -20,7 +20,13 @@ class HypAct(nn.Module):
         \sigma^{B}(x) = \exp_0^{c_\text{out}}\big(\sigma(\log_0^{c_\text{in}} x)\big),
 
     which also moves points between balls of different curvature (``-c_in -> -c_out``), so
-    stacked layers can each learn their own. Under ``Euclidean()`` it is ``act`` itself.
+    stacked layers can each learn their own. Under ``Euclidean()`` it is ``act`` itself. On
+    the hyperboloid (:class:`~hypergeo.Lorentz`) ``act`` applies to the Euclidean features
+    of the tangent at the origin (:meth:`~hypergeo.Manifold.logmap0_features`, the spatial
+    part, ``(..., D)``), which are twice the ball's for the same point (the ball's metric at
+    its origin is ``4 g^E``): the two models give the same points exactly for positively
+    homogeneous ``act`` (``act(2v) = 2 act(v)``: ReLU, LeakyReLU, PReLU, identity), not for
+    saturating ones (tanh, sigmoid, GELU; docs/layers.md).
 
     Args:
         act: the Euclidean non-linearity (a module or a callable), e.g. ``nn.ReLU()``.
@@ -28,7 +34,8 @@ class HypAct(nn.Module):
         manifold_out: manifold of the output points. Default: ``manifold_in``.
 
     Shapes:
-        ``x: (..., D) -> (..., D)``.
+        ``x: (..., D) -> (..., D)`` (``(..., D + 1)`` points of the hyperboloid; ``act`` sees
+        ``(..., D)``).
     """
 
     def __init__(
@@ -55,7 +62,8 @@ class HypAct(nn.Module):
             raise ValueError(f"x must be a floating-point tensor of shape (..., D), got {got}")
         check_on(self.manifold_in, x, "x")
         with V.trusted():
-            return self.manifold_out.expmap0(self.act(self.manifold_in.logmap0(x)))
+            v = self.act(self.manifold_in.logmap0_features(x))
+            return self.manifold_out.expmap0_features(v)
 
     def __repr__(self) -> str:
         out = (

@@ -7,11 +7,12 @@ from torch import Tensor
 
 from ..graph import knn_gather
 from ..graph.batch import check_edge_index, edge_index_to_neighbours
-from ..manifolds import Euclidean, Manifold, PoincareBall
+from ..manifolds import Euclidean, Lorentz, Manifold, PoincareBall
 from ..manifolds import validation as V
 from ..manifolds.precision import float32_math
 from ._checks import check_manifold, check_on
 from ._fused import EdgeList, edge_midpoint_ball, neighbour_midpoint_ball, neighbour_sum
+from ._fused_lorentz import edge_centroid_lorentz, neighbour_centroid_lorentz
 
 __all__ = ["edge_midpoint", "einstein_midpoint", "neighbour_midpoint"]
 
@@ -99,22 +100,55 @@ def neighbour_midpoint(
         V.check_weights(weights)
     check_on(manifold, x, "x")
     w = _mask_weights(mask, weights, x)
-    if isinstance(manifold, PoincareBall):
+    kernel = _kernel(_NEIGHBOUR_KERNELS, manifold)
+    if kernel is not None:
         if w is not None and w.shape[-1] != idx.shape[-1]:
             raise ValueError(
                 f"weights/mask must have shape (..., N, k) = {tuple(idx.shape)}, got "
                 f"{tuple(w.shape)}"
             )
-        return neighbour_midpoint_ball(x, idx, w, manifold._curv(x))
-    if isinstance(manifold, Euclidean):
-        if w is None:
-            return neighbour_sum(x, idx, None) / idx.shape[-1]
-        den = w.sum(dim=-1, keepdim=True)
-        tiny = torch.finfo(x.dtype).tiny
-        den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
-        return neighbour_sum(x, idx, w) / den
+        return kernel(x, idx, w, manifold)
     with V.trusted():
         return manifold.einstein_midpoint(knn_gather(x, idx), w, dim=-2)
+
+
+def _neighbour_flat(x: Tensor, idx: Tensor, w: Tensor | None, manifold: Manifold) -> Tensor:
+    if w is None:
+        return neighbour_sum(x, idx, None) / idx.shape[-1]
+    den = w.sum(dim=-1, keepdim=True)
+    tiny = torch.finfo(x.dtype).tiny
+    den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
+    return neighbour_sum(x, idx, w) / den
+
+
+def _edge_flat(x: Tensor, src: Tensor, dst: Tensor, n: int, weights, manifold) -> Tensor:
+    nb = EdgeList(src, dst, n, None if weights is None else weights.to(x.dtype))
+    den = nb.total_weight(nb.w, x)
+    tiny = torch.finfo(x.dtype).tiny
+    den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
+    return nb.sum(x, nb.w) / den
+
+
+#: The fused aggregation kernels by model (``(x, idx, w, manifold)`` and ``(x, src, dst,
+#: num_targets, weights, manifold)``); a model without one gathers the neighbourhoods and
+#: calls its ``einstein_midpoint``. Looked up along the class's MRO (subclasses inherit).
+_NEIGHBOUR_KERNELS = {
+    PoincareBall: lambda x, idx, w, m: neighbour_midpoint_ball(x, idx, w, m._curv(x)),
+    Lorentz: lambda x, idx, w, m: neighbour_centroid_lorentz(x, idx, w, m._curv(x)),
+    Euclidean: _neighbour_flat,
+}
+_EDGE_KERNELS = {
+    PoincareBall: lambda x, s, d, n, w, m: edge_midpoint_ball(x, s, d, n, w, m._curv(x)),
+    Lorentz: lambda x, s, d, n, w, m: edge_centroid_lorentz(x, s, d, n, w, m._curv(x)),
+    Euclidean: _edge_flat,
+}
+
+
+def _kernel(table: dict, manifold: Manifold):
+    for cls in type(manifold).__mro__:
+        if cls in table:
+            return table[cls]
+    return None
 
 
 @float32_math
@@ -165,14 +199,9 @@ def edge_midpoint(
         V.check_weights(weights)
     check_on(manifold, x, "x")
     src, dst = e[0], e[1]
-    if isinstance(manifold, PoincareBall):
-        return edge_midpoint_ball(x, src, dst, n, weights, manifold._curv(x))
-    if isinstance(manifold, Euclidean):
-        nb = EdgeList(src, dst, n, None if weights is None else weights.to(x.dtype))
-        den = nb.total_weight(nb.w, x)
-        tiny = torch.finfo(x.dtype).tiny
-        den = torch.where(den.abs() < tiny, torch.full_like(den, tiny), den)
-        return nb.sum(x, nb.w) / den
+    kernel = _kernel(_EDGE_KERNELS, manifold)
+    if kernel is not None:
+        return kernel(x, src, dst, n, weights, manifold)
     idx, mask = edge_index_to_neighbours(e, n)
     w = mask.to(x.dtype)
     if weights is not None:  # the weight of each kept entry, in the converter's order

@@ -10,7 +10,7 @@ from torch import Tensor
 
 from ..manifolds import Manifold
 from ..manifolds import validation as V
-from ._checks import check_gyro_manifold, check_on
+from ._checks import check_manifold, check_on
 
 __all__ = ["beta_concat", "beta_concat_scales"]
 
@@ -34,12 +34,15 @@ def beta_concat(xs: Sequence[Tensor], *, manifold: Manifold) -> Tensor:
     r"""Poincaré beta-concatenation ``exp_0(Cat(r_1 log_0 x_1, ..., r_m log_0 x_m))``.
 
     With ``r_i = B(n/2, 1/2) / B(n_i/2, 1/2)`` (:func:`beta_concat_scales`), HNN++ (Shimizu
-    et al., ICLR 2021). Under ``Euclidean()`` it is the plain concatenation ``Cat(x_i)``.
+    et al., ICLR 2021). Under ``Euclidean()`` it is the plain concatenation ``Cat(x_i)``; on
+    the hyperboloid the concatenation of the Euclidean features
+    (:meth:`~hypergeo.Manifold.logmap0_features`), mapped back with ``expmap0_features``.
 
     Shapes:
-        ``x_i: (..., n_i)`` points (broadcasting leading axes) ``-> (..., sum n_i)``.
+        ``x_i: (..., n_i)`` points (broadcasting leading axes) ``-> (..., sum n_i)``
+        (``(..., n_i + 1) -> (..., sum n_i + 1)`` on the hyperboloid).
     """
-    check_gyro_manifold(manifold, "beta_concat")
+    check_manifold(manifold)
     if len(xs) == 0:
         raise ValueError("xs must hold at least one tensor, got an empty sequence")
     for i, x in enumerate(xs):
@@ -54,10 +57,8 @@ def beta_concat(xs: Sequence[Tensor], *, manifold: Manifold) -> Tensor:
         raise ValueError(f"xs must have broadcastable leading axes, got shapes {shapes}") from None
     if manifold.is_flat:
         return torch.cat([x.expand(*shape, x.shape[-1]) for x in xs], dim=-1)
-    scales = beta_concat_scales([x.shape[-1] for x in xs])
     with V.trusted():
-        parts = [
-            (r * manifold.logmap0(x)).expand(*shape, x.shape[-1])
-            for r, x in zip(scales, xs, strict=True)
-        ]
-        return manifold.expmap0(torch.cat(parts, dim=-1))
+        feats = [manifold.logmap0_features(x) for x in xs]
+        scales = beta_concat_scales([f.shape[-1] for f in feats])
+        parts = [(r * f).expand(*shape, f.shape[-1]) for r, f in zip(scales, feats, strict=True)]
+        return manifold.expmap0_features(torch.cat(parts, dim=-1))

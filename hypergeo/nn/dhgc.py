@@ -13,7 +13,7 @@ from ..manifolds import Manifold
 from ..manifolds import validation as V
 from ._checks import (
     check_features,
-    check_gyro_manifold,
+    check_manifold,
     check_on,
     check_positive_int,
 )
@@ -39,7 +39,13 @@ class DHGC(nn.Module):
     and the graph rebuilt from the current features in every layer (as DGCNN /
     ``torch_geometric.nn.DynamicEdgeConv`` do in Euclidean space). ``N(i)`` contains ``i``
     itself (its distance 0 makes it the first neighbour). With ``manifold=Euclidean()`` the
-    layer is ``x_i' = act(mean_{j in N(i)} (W x_j + b))`` on the L2 kNN graph.
+    layer is ``x_i' = act(mean_{j in N(i)} (W x_j + b))`` on the L2 kNN graph. With
+    ``manifold=Lorentz()`` (points ``(..., D+1)``, time coordinate first) every step is the
+    same map read on the hyperboloid: the geodesic kNN, the tangent form of the Möbius
+    transform (:func:`~hypergeo.nn.linear.tangent_linear`), the Lorentzian centroid (the
+    Einstein midpoint's point) and :class:`HypAct` on the Euclidean features; for a
+    positively homogeneous ``act`` (the default LeakyReLU) the layer on ``Lorentz(c)``
+    equals the layer on ``PoincareBall(c)`` on the converted points.
 
     The graph, per call (:meth:`forward`), in PyTorch Geometric's layouts:
 
@@ -59,12 +65,13 @@ class DHGC(nn.Module):
     its graph (PyG's convention for ``knn_graph``).
 
     Args:
-        in_dim: input feature dimension ``D_in``.
+        in_dim: input feature dimension ``D_in`` (the dimension of the space: points of the
+            hyperboloid have ``D_in + 1`` coordinates).
         out_dim: output feature dimension ``D_out``.
         k: neighbours per point of the dynamic graph (the point included), or ``None`` for a
             layer used only on given graphs.
-        manifold: ``PoincareBall(...)`` (curvature ``-c``, optionally learnable) or
-            ``Euclidean()``; input points lie on it.
+        manifold: ``PoincareBall(...)`` or ``Lorentz(...)`` (curvature ``-c``, optionally
+            learnable) or ``Euclidean()``; input points lie on it.
         act: the tangent-space non-linearity. Default ``nn.LeakyReLU(0.2)`` (DGCNN's).
         manifold_out: manifold of the output points (another curvature). Default
             ``manifold``.
@@ -105,7 +112,7 @@ class DHGC(nn.Module):
         self.in_dim = check_positive_int(in_dim, "in_dim")
         self.out_dim = check_positive_int(out_dim, "out_dim")
         self.k = None if k is None else check_positive_int(k, "k")
-        self.manifold = check_gyro_manifold(manifold, "DHGC")
+        self.manifold = check_manifold(manifold)
         self.add_self_loops = bool(add_self_loops)
         self.linear = MobiusLinear(in_dim, out_dim, self.manifold, bias=bias)
         self.act = HypAct(nn.LeakyReLU(0.2) if act is None else act, self.manifold, manifold_out)
@@ -156,7 +163,7 @@ class DHGC(nn.Module):
     ) -> Tensor:
         """Convolve points ``x``; the graph is dynamic unless ``edge_index`` / ``idx`` /
         ``faces`` give one (see the class docstring for the layouts)."""
-        check_features(x, "x", self.in_dim, min_ndim=2)
+        check_features(x, "x", self.manifold.ambient_dim(self.in_dim), min_ndim=2)
         given = [
             n
             for n, v in (
@@ -259,7 +266,8 @@ class DHGC(nn.Module):
     def _batch(self, x: Tensor, batch: Tensor) -> Tensor:
         if x.dim() != 2:
             raise ValueError(
-                f"x must have shape (P, {self.in_dim}) (flat points of all graphs) with batch, "
+                f"x must have shape (P, {self.manifold.ambient_dim(self.in_dim)}) (flat points of "
+                "all graphs) with batch, "
                 f"got {tuple(x.shape)}; dense clouds (B, N, D) take point_mask instead"
             )
         return check_batch(batch, x.shape[0], x.device)
@@ -287,7 +295,10 @@ class DHGC(nn.Module):
         with V.trusted():
             e = knn_graph(real.detach(), self._k(), cloud, True, manifold=self.manifold)
             out = self._aggregate_edges(real, e, None)
-        return out.new_zeros(*x.shape[:-1], self.out_dim).index_put((point_mask,), out)
+        pad = self.manifold_out.origin(
+            *x.shape[:-1], out.shape[-1], dtype=out.dtype, device=out.device
+        )
+        return pad.detach().index_put((point_mask,), out)
 
     def __repr__(self) -> str:
         graph = "mesh" if self.graph_idx is not None else "dynamic"

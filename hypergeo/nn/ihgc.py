@@ -8,12 +8,12 @@ import torch
 from torch import Tensor, nn
 
 from ..graph import knn_gather, knn_indices
-from ..manifolds import Manifold, PoincareBall
+from ..manifolds import GyrovectorSpace, Manifold, PoincareBall
 from ..manifolds import validation as V
 from ._checks import (
     check_feature_map,
     check_features,
-    check_gyro_manifold,
+    check_manifold,
     check_on,
     check_positive_int,
 )
@@ -72,6 +72,11 @@ class IHGC(nn.Module):
     rank); ``Cat_beta`` is the Poincaré beta-concatenation (HNN++); the softmax runs over the
     keys and the ``k`` attention rows are averaged (docs/layers.md gives the reasons). With
     ``manifold=Euclidean()``: L2 neighbourhoods, plain concatenation, ``V = W Cat(f1, f2) + b``.
+    With ``manifold=Lorentz()`` (mesh points ``(B, N, mesh_dim + 1)``): ``exp_0`` / ``log_0``
+    of the Euclidean features (:meth:`~hypergeo.Manifold.expmap0_features`), geodesic
+    neighbourhoods on the hyperboloid, the tangent form of the Möbius value transform. The
+    attention reads tangent features, which differ by the models' factor 2 at the origin, so
+    the layer is the same construction but not the same function as on the ball.
 
     Args:
         mesh_dim: dimension of the mesh points (and of the common space, ``d``).
@@ -80,7 +85,8 @@ class IHGC(nn.Module):
         deep_obj_dim: channels of the deep object feature map (paper: 64).
         out_dim: dimension of the output features (paper: 32).
         k: neighbours per vertex in each of the four neighbourhoods.
-        manifold: ``PoincareBall(...)`` or ``Euclidean()``; the mesh points lie on it.
+        manifold: ``PoincareBall(...)``, ``Lorentz(...)`` or ``Euclidean()``; the mesh points
+            lie on it.
         bias: Möbius bias of the value transform. Default ``True``.
         clip_r: feature clipping radius before ``exp_0`` of the image features (``None``,
             the default, disables it).
@@ -111,7 +117,7 @@ class IHGC(nn.Module):
         self.deep_obj_dim = check_positive_int(deep_obj_dim, "deep_obj_dim")
         self.out_dim = check_positive_int(out_dim, "out_dim")
         self.k = check_positive_int(k, "k")
-        self.manifold = check_gyro_manifold(manifold, "IHGC")
+        self.manifold = check_manifold(manifold)
         self.proj_shallow = nn.Linear(shallow_dim, mesh_dim)
         self.proj_hand = nn.Linear(deep_hand_dim, mesh_dim)
         self.proj_obj = nn.Linear(deep_obj_dim, mesh_dim)
@@ -133,11 +139,10 @@ class IHGC(nn.Module):
 
     def forward(self, mesh: Tensor, shallow: Tensor, deep_hand: Tensor, deep_obj: Tensor) -> Tensor:
         """Attend from each vertex over its mesh / image neighbourhoods; ``-> (B, N, out_dim)``."""
-        check_features(mesh, "mesh", self.mesh_dim, min_ndim=3)
+        n = self.manifold.ambient_dim(self.mesh_dim)
+        check_features(mesh, "mesh", n, min_ndim=3)
         if mesh.dim() != 3:
-            raise ValueError(
-                f"mesh must have shape (B, N, {self.mesh_dim}), got {tuple(mesh.shape)}"
-            )
+            raise ValueError(f"mesh must have shape (B, N, {n}), got {tuple(mesh.shape)}")
         check_feature_map(shallow, "shallow", self.shallow_dim)
         check_feature_map(deep_hand, "deep_hand", self.deep_hand_dim)
         check_feature_map(deep_obj, "deep_obj", self.deep_obj_dim)
@@ -171,21 +176,27 @@ class IHGC(nn.Module):
             with torch.no_grad():  # the searches need the points, not their gradients
                 q = mesh.detach()
                 idx_f1 = knn_indices(q, k, manifold=M)
-                idx_f2 = knn_indices(q, k, M.expmap0(ts), manifold=M)
+                idx_f2 = knn_indices(q, k, M.expmap0_features(ts), manifold=M)
                 # the k attention rows are averaged: the order of Q does not matter
-                idx_q = knn_indices(q, k, M.expmap0(tq), manifold=M, sort=False)
-                idx_k = knn_indices(q, k, M.expmap0(to), manifold=M)
+                idx_q = knn_indices(q, k, M.expmap0_features(tq), manifold=M, sort=False)
+                idx_k = knn_indices(q, k, M.expmap0_features(to), manifold=M)
 
             # V = W (x) Cat_beta(f1, f2) (+) b = exp_0(r (W1 log f1 + W2 log f2)) (+) b: the two
             # halves of W act per point before the gather (identical, and k times cheaper).
             W1, W2 = self.value.weight.split(self.mesh_dim, dim=1)
-            u1 = knn_gather(M.logmap0(mesh) @ W1.T, idx_f1)
+            u1 = knn_gather(M.logmap0_features(mesh) @ W1.T, idx_f1)
             u2 = knn_gather(ts @ W2.T, idx_f2)
             u = self.cat_scale * (u1 + u2)
             bias = self.value.bias
             if isinstance(M, PoincareBall):  # log_0(exp_0(u) (+) b), fused on per-row scalars
                 b = torch.zeros_like(u[0, 0, 0]) if bias is None else M.project(bias)
                 log_v = exp0_add_log0(u, b, M._curv(u))
+            elif not isinstance(M, GyrovectorSpace):  # the tangent form (hyperboloid)
+                h = M.expmap0_features(u)
+                if bias is not None:
+                    b = M.logmap0(M.project(bias)).expand_as(h)
+                    h = M.expmap(h, M.transp0(h, b))
+                log_v = M.logmap0_features(h)
             else:
                 log_v = M.logmap0(
                     M.expmap0(u) if bias is None else M.mobius_add(M.expmap0(u), bias)

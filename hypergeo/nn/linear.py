@@ -7,18 +7,39 @@ import math
 import torch
 from torch import Tensor, nn
 
-from ..manifolds import Manifold, PoincareBall
+from ..manifolds import GyrovectorSpace, Manifold, PoincareBall
 from ..manifolds import validation as V
 from ..optim.parameter import ManifoldParameter
 from ._checks import (
     check_features,
-    check_gyro_manifold,
+    check_manifold,
     check_on,
     check_positive_int,
 )
 from ._fused import exp0_add
 
-__all__ = ["MobiusLinear"]
+__all__ = ["MobiusLinear", "tangent_linear"]
+
+
+def tangent_linear(manifold: Manifold, weight: Tensor, x: Tensor, bias: Tensor | None) -> Tensor:
+    r"""The Möbius linear map in its tangent-at-origin form, for any model.
+
+    .. math::
+        h = \exp_0(W \log_0 x), \qquad y = \exp_h\big(P_{0 \to h}(\log_0 b)\big),
+
+    which on the ball is exactly ``(W (x) x) (+) b`` (Möbius addition ``h (+) b =
+    exp_h(P_{0->h} log_0 b)``, Ganea et al. 2018) and on the hyperboloid the same geodesic
+    construction (the same points, read in the other model). ``W`` acts on the Euclidean
+    features of :meth:`~hypergeo.Manifold.logmap0_features`; a linear map commutes with
+    the factor 2 between the models' origin tangents, so the matrix product part gives the
+    same point in both. ``x: (..., ambient(D_in))``, ``weight: (D_out, D_in)``, ``bias`` a
+    point ``(ambient(D_out),)`` or ``None`` ``-> (..., ambient(D_out))``.
+    """
+    h = manifold.expmap0_features(torch.nn.functional.linear(manifold.logmap0_features(x), weight))
+    if bias is None:
+        return h
+    b = manifold.project(bias)
+    return manifold.expmap(h, manifold.transp0(h, manifold.logmap0(b).expand_as(h)))
 
 
 class MobiusLinear(nn.Module):
@@ -30,7 +51,11 @@ class MobiusLinear(nn.Module):
 
     on the Poincaré ball of curvature ``-c``, with the bias ``b`` a point of the ball (a
     :class:`~hypergeo.optim.ManifoldParameter`, trained with a Riemannian optimiser). With
-    ``manifold=Euclidean()`` it is exactly ``nn.Linear``: ``y = W x + b``. Initialisation:
+    ``manifold=Euclidean()`` it is exactly ``nn.Linear``: ``y = W x + b``. On the hyperboloid
+    (:class:`~hypergeo.Lorentz`, points ``(..., D+1)``) it is the tangent-at-origin form
+    ``exp_h(P_{0->h}(log_0 b))``, ``h = exp_0(W log_0 x)`` (:func:`tangent_linear`), the
+    same map as on the ball: with the same ``W`` and the bias converted
+    (``Lorentz.from_ball``), the outputs are the converted ball outputs. Initialisation:
     ``W`` as ``nn.Linear``; ``b = 0``, the origin, as in HGCN (Chami et al., 2019) and HNN++
     (Shimizu et al., 2021). ``nn.Linear``'s bias, ``U(-1/sqrt(in), 1/sqrt(in))`` per coordinate,
     would have a tangent norm of about ``sqrt(out / (3 in))`` on the ball, i.e. start a
@@ -41,11 +66,20 @@ class MobiusLinear(nn.Module):
     Args:
         in_features: input dimension ``D_in``.
         out_features: output dimension ``D_out``.
-        manifold: ``PoincareBall(...)`` or ``Euclidean()``; points in and out lie on it.
+        manifold: ``PoincareBall(...)``, ``Lorentz(...)`` or ``Euclidean()``; points in and
+            out lie on it.
         bias: learn the Möbius bias ``b``. Default ``True``.
 
     Shapes:
-        ``x: (..., D_in)`` points ``-> (..., D_out)`` points.
+        ``x: (..., D_in)`` points ``-> (..., D_out)`` points (``(..., D_in + 1) -> (...,
+        D_out + 1)`` on the hyperboloid: sizes count the dimension of the space).
+
+    Example:
+        >>> import torch, hypergeo
+        >>> H = hypergeo.Lorentz()
+        >>> lin = hypergeo.nn.MobiusLinear(3, 5, H)
+        >>> lin(H.expmap0_features(torch.randn(10, 3))).shape
+        torch.Size([10, 6])
     """
 
     def __init__(
@@ -54,11 +88,12 @@ class MobiusLinear(nn.Module):
         super().__init__()
         self.in_features = check_positive_int(in_features, "in_features")
         self.out_features = check_positive_int(out_features, "out_features")
-        self.manifold = check_gyro_manifold(manifold, "MobiusLinear")
+        self.manifold = check_manifold(manifold)
         self.weight = nn.Parameter(torch.empty(out_features, in_features))
         if bias:
             self.bias: ManifoldParameter | None = ManifoldParameter(
-                torch.zeros(out_features), self.manifold
+                self.manifold.origin(self.manifold.ambient_dim(out_features)).detach(),
+                self.manifold,
             )
         else:
             self.register_parameter("bias", None)
@@ -68,14 +103,18 @@ class MobiusLinear(nn.Module):
         """``nn.Linear``'s weight initialisation; the bias at the origin."""
         nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5))
         if self.bias is not None:
-            nn.init.zeros_(self.bias)
+            with torch.no_grad():
+                self.bias.copy_(self.manifold.origin(self.bias.shape, dtype=self.bias.dtype))
 
     def forward(self, x: Tensor) -> Tensor:
-        """Apply ``W (x) x (+) b`` to points ``x: (..., in_features)``."""
-        check_features(x, "x", self.in_features, min_ndim=1, what="")
+        """Apply ``W (x) x (+) b`` to points ``x: (..., in_features)`` (``in_features + 1``
+        coordinates on the hyperboloid)."""
         M = self.manifold
+        check_features(x, "x", M.ambient_dim(self.in_features), min_ndim=1, what="")
         check_on(M, x, "x")
         with V.trusted():
+            if not isinstance(M, GyrovectorSpace):
+                return tangent_linear(M, self.weight, x, self.bias)
             if isinstance(M, PoincareBall) and self.bias is not None:
                 # exp_0(W log_0 x) (+) b on per-row scalars (the same maths as mobius_matvec
                 # then mobius_add, in a few full-size passes)

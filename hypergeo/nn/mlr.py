@@ -7,13 +7,39 @@ import math
 import torch
 from torch import Tensor, nn
 
-from ..manifolds import Manifold, PoincareBall
+from ..manifolds import Lorentz, Manifold, PoincareBall
+from ..manifolds import lorentz as L
 from ..manifolds import poincare as P
 from ..manifolds import validation as V
 from ..optim.parameter import ManifoldParameter
 from ._checks import check_features, check_manifold, check_on, check_positive_int
 
-__all__ = ["PoincareMLR"]
+__all__ = ["PoincareMLR", "hyperboloid_mlr_logits"]
+
+
+def hyperboloid_mlr_logits(x: Tensor, p: Tensor, a: Tensor, c: Tensor) -> Tensor:
+    r"""Ganea's MLR logits on the hyperboloid: ``zeta_k(x) = 2 |a_k| d_signed(x, H_k)``.
+
+    The hyperplane through ``p_k`` with unit normal ``n_k = P_{o -> p_k}((0, a_k)) / |a_k|``
+    is ``H_k = {y : <y, n_k>_L = 0}`` and ``d_signed(x, H_k) = asinh(s <x, n_k>_L) / s``
+    (geodesics from ``p_k`` along ``n_k`` reach ``<x, n_k>_L = sinh(s t) / s``). The same
+    gyroplane as :class:`PoincareMLR`'s on the ball for ``p_k`` converted and the same
+    normal ``a_k`` (a direction at the origin: the models' factor 2 at the origin cancels in
+    ``n_k``), so the logits equal the ball's. ``<x, n_k>_L`` is one matrix product, in
+    float64 for lower-precision inputs (its terms are as large as ``x0 n_k0``). ``x: (...,
+    D+1)``, ``p: (K, D+1)``, ``a: (K, D)``, ``c`` 0-d ``-> (..., K)``.
+    """
+    wide = x.dtype if x.device.type == "mps" else torch.float64
+    cw = c.to(wide)
+    s = cw.sqrt()
+    u = torch.cat([torch.zeros_like(a[:, :1]), a], dim=-1)
+    n = L._transp0(p, u, c).to(wide)  # (K, D+1), tangent at p_k, |n_k| = |a_k|
+    an = torch.linalg.vector_norm(a, dim=-1).to(wide).clamp_min(torch.finfo(a.dtype).tiny)
+    xs = x[..., 1:].to(wide)
+    x0 = torch.sqrt(1.0 / cw + (xs * xs).sum(dim=-1, keepdim=True))  # from the spatial part
+    with P._full_precision_matmul():
+        ip = xs @ n[:, 1:].T - x0 * n[:, 0]  # <x, n_k>_L, (..., K)
+    return (2.0 * an * torch.asinh(s * ip / an) / s).to(x.dtype)
 
 
 class PoincareMLR(nn.Module):
@@ -39,6 +65,10 @@ class PoincareMLR(nn.Module):
     logits stay accurate in float32 up to the boundary. Logits are returned, for
     ``F.cross_entropy``.
 
+    With ``manifold=Lorentz()`` (points ``(..., D+1)``, offsets ``p_k`` points of the
+    hyperboloid) the same gyroplanes are evaluated natively (:func:`hyperboloid_mlr_logits`):
+    the logits equal the ball's for converted inputs and offsets and the same normals.
+
     With ``manifold=Euclidean()`` it is the affine layer ``zeta_k(x) = <x - p_k, a'_k>``
     (``nn.Linear`` with weight ``a'`` and bias ``-<a'_k, p_k>``), Ganea's Euclidean MLR; on
     the ball ``c -> 0`` gives ``4 <x - p_k, a'_k>`` (``lambda_0^2 = 4``, the factor the flat
@@ -50,12 +80,13 @@ class PoincareMLR(nn.Module):
     Args:
         in_dim: input dimension ``D``.
         num_classes: number of classes ``K``.
-        manifold: ``PoincareBall(...)`` or ``Euclidean()``; inputs lie on it.
+        manifold: ``PoincareBall(...)``, ``Lorentz(...)`` or ``Euclidean()``; inputs lie on
+            it.
         bias: learn the offsets ``p_k``; ``False`` keeps every plane through the origin.
             Default ``True``.
 
     Shapes:
-        ``x: (..., D)`` points ``-> (..., K)`` logits.
+        ``x: (..., D)`` points (``(..., D + 1)`` on the hyperboloid) ``-> (..., K)`` logits.
 
     Example:
         >>> import torch, hypergeo
@@ -73,15 +104,16 @@ class PoincareMLR(nn.Module):
         self.in_dim = check_positive_int(in_dim, "in_dim")
         self.num_classes = check_positive_int(num_classes, "num_classes")
         self.manifold = check_manifold(manifold)
-        if not (self.manifold.is_flat or isinstance(self.manifold, PoincareBall)):
+        if not (self.manifold.is_flat or isinstance(self.manifold, PoincareBall | Lorentz)):
             raise ValueError(
-                f"manifold must be a PoincareBall or Euclidean() for PoincareMLR, got "
+                f"manifold must be a PoincareBall, Lorentz or Euclidean() for PoincareMLR, got "
                 f"{type(self.manifold).__name__}"
             )
         self.normal = nn.Parameter(torch.empty(num_classes, in_dim))
         if bias:
+            origin = self.manifold.origin(num_classes, self.manifold.ambient_dim(in_dim))
             self.offset: ManifoldParameter | None = ManifoldParameter(
-                torch.zeros(num_classes, in_dim), self.manifold
+                origin.detach(), self.manifold
             )
         else:
             self.register_parameter("offset", None)
@@ -91,24 +123,29 @@ class PoincareMLR(nn.Module):
         """``nn.Linear``'s weight initialisation for the normals; offsets at the origin."""
         nn.init.kaiming_uniform_(self.normal, a=math.sqrt(5))
         if self.offset is not None:
-            nn.init.zeros_(self.offset)
+            with torch.no_grad():
+                self.offset.copy_(self.manifold.origin(self.offset.shape, dtype=self.offset.dtype))
 
     def _offset(self, like: Tensor) -> Tensor:
         if self.offset is None:
-            return like.new_zeros(self.num_classes, self.in_dim)
+            n = self.manifold.ambient_dim(self.in_dim)
+            return self.manifold.origin(self.num_classes, n, dtype=like.dtype, device=like.device)
         return self.manifold.project(self.offset)
 
     def forward(self, x: Tensor) -> Tensor:
         """Logits ``(..., K)`` of points ``x: (..., in_dim)``."""
-        check_features(x, "x", self.in_dim, min_ndim=1, what="")
         M = self.manifold
+        check_features(x, "x", M.ambient_dim(self.in_dim), min_ndim=1, what="")
         check_on(M, x, "x")
         with V.trusted():
             p = self._offset(x)
             if M.is_flat:
                 bias = None if self.offset is None else -(self.normal * p).sum(-1)
                 return nn.functional.linear(x, self.normal, bias)
-            return P._mlr_logits(x, p, self.normal, M._curv(x).reshape(()))
+            c = M._curv(x).reshape(())
+            if isinstance(M, Lorentz):
+                return hyperboloid_mlr_logits(x, p, self.normal, c)
+            return P._mlr_logits(x, p, self.normal, c)
 
     def __repr__(self) -> str:
         return (

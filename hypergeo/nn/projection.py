@@ -35,11 +35,13 @@ class ExpMap0(nn.Module):
     r"""Euclidean features to points: ``x = exp_0(min(1, r/|v|) v)``.
 
     Args:
-        manifold: the target manifold (``PoincareBall`` of curvature ``-c`` or ``Euclidean``).
+        manifold: the target manifold (``PoincareBall`` or ``Lorentz`` of curvature ``-c``,
+            or ``Euclidean``).
         clip_r: clip radius ``r`` of :func:`clip_features`; ``None`` (default) disables it.
 
     Shapes:
-        ``v: (..., D) -> (..., D)``.
+        ``v: (..., D) -> (..., D)`` (``(..., D + 1)`` points of the hyperboloid:
+        :meth:`~hypergeo.Manifold.expmap0_features`).
     """
 
     def __init__(self, manifold: Manifold, clip_r: float | None = None) -> None:
@@ -52,7 +54,7 @@ class ExpMap0(nn.Module):
         if V.active():
             self.manifold.check_vector(v, "v")
         with V.trusted():
-            return self.manifold.expmap0(clip_features(v, self.clip_r))
+            return self.manifold.expmap0_features(clip_features(v, self.clip_r))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(manifold={self.manifold!r}, clip_r={self.clip_r})"
@@ -65,7 +67,8 @@ class LogMap0(nn.Module):
         manifold: the manifold the points lie on.
 
     Shapes:
-        ``x: (..., D) -> (..., D)``.
+        ``x: (..., D) -> (..., D)`` (from ``(..., D + 1)`` points of the hyperboloid:
+        :meth:`~hypergeo.Manifold.logmap0_features`).
     """
 
     def __init__(self, manifold: Manifold) -> None:
@@ -76,7 +79,7 @@ class LogMap0(nn.Module):
         """Map points ``x: (..., D)`` to tangent vectors at the origin."""
         check_on(self.manifold, x, "x")
         with V.trusted():
-            return self.manifold.logmap0(x)
+            return self.manifold.logmap0_features(x)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(manifold={self.manifold!r})"

@@ -1,0 +1,102 @@
+"""Fused hyperboloid kernels for the layers' hot paths (same maths as the ``Lorentz`` methods).
+
+Each equals a composition of :class:`~hypergeo.Lorentz` methods (tested against it in
+float64) but works on per-point sums and per-row scalars. ``c`` is a tensor of the inputs'
+dtype and device (``> 0``, already validated).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from ..manifolds import lorentz as L
+from ..manifolds import validation as V
+from ..manifolds.precision import float32_math
+from ._fused import EdgeList, Neighbourhoods
+
+
+def fast_centroid_limit(dtype: torch.dtype) -> tuple[torch.dtype, float]:
+    """The working dtype and the largest ``C = cosh(s r)`` of the one-product centroid.
+
+    The shortcut ``M = C_p (mean C - C_p) / 2`` (below) cancels like ``eps_work C^2`` relative to
+    the output, so float32 and half inputs summed in float64 need ``C <= sqrt(eps / (4
+    eps_64))`` (``s r <= 10`` for float32); float64 inputs, whose sums cannot be widened,
+    need ``C <= sqrt(1e-12 / (4 eps_64))`` (``s r <= 3.5``). Beyond, the exact edge-by-edge
+    centroid (:func:`hypergeo.lorentz.centroid`'s non-negative terms) is used.
+    """
+    eps64 = torch.finfo(torch.float64).eps
+    target = 1e-12 if dtype == torch.float64 else torch.finfo(dtype).eps
+    return torch.float64, math.sqrt(target / (4 * eps64))
+
+
+@float32_math
+def centroid_lorentz(x: Tensor, nb: Neighbourhoods | EdgeList, c: Tensor) -> Tensor:
+    r"""Lorentzian centroid of every neighbourhood of ``nb`` over the points ``x: (..., M, D+1)``
+    ``-> (..., N, D+1)`` (the origin for an empty or zero-weight neighbourhood).
+
+    The centroid ``z / (s sqrt(-<z, z>_L))``, ``z = sum_j w_j x_j``, evaluated as
+    :func:`hypergeo.lorentz.centroid` does: ``mu_s = xbar_s / sqrt(1 + 4 M + 4 (M / C_p)^2)``
+    with ``xbar_s`` the weighted mean of the spatial parts, ``p`` the point with that spatial
+    part and ``M = sum w_j m_j^2 / W`` the mean squared half-chord to ``p``. When every point
+    has ``C = cosh(s r)`` within :func:`fast_centroid_limit`, the sums are one sparse product
+    of ``[x_s, C]`` in float64 and ``M = C_p (sum w C / W - C_p) / 2`` (the identity
+    ``sum w m^2 = (C_p sum w C - W - c W |xbar_s|^2) / 2``); otherwise ``M`` is summed
+    edge by edge from the cancellation-free half-chords (``lorentz._pair``).
+    """
+    work, c_fast = fast_centroid_limit(x.dtype)
+    s = c.sqrt()
+    xs = x[..., 1:]
+    D = xs.shape[-1]
+    tiny = torch.finfo(work).tiny
+    # compiled graphs take the exact path (no host-side choice; equal to rounding)
+    if V.eager():
+        xw, sw = xs.to(work), s.to(work)
+        C = L._cosh_r(torch.linalg.vector_norm(xw, dim=-1, keepdim=True), sw)
+    if V.eager() and (C.numel() == 0 or bool(C.max() <= c_fast)):
+        ww = None if nb.w is None else nb.w.to(work)
+        sums = nb.sum(torch.cat([xw, C], dim=-1), ww)  # (..., N, D + 1)
+        W = nb.total_weight(ww, sums)
+        if not isinstance(W, Tensor):
+            W = torch.full_like(sums[..., :1], W)
+        W = torch.where(W.abs() < tiny, torch.full_like(W, tiny), W)
+        xbar = sums[..., :D] / W
+        Cp = L._cosh_r(torch.linalg.vector_norm(xbar, dim=-1, keepdim=True), sw)
+        M = (0.5 * Cp * (sums[..., D:] / W - Cp)).clamp_min(0.0)
+        mu_s = xbar / torch.sqrt(1.0 + 4.0 * M + 4.0 * (M / Cp) ** 2)
+        return L._with_time(mu_s.to(x.dtype), c.rsqrt())
+    return _centroid_exact(xs, nb, c)
+
+
+def _centroid_exact(xs: Tensor, nb: Neighbourhoods | EdgeList, c: Tensor) -> Tensor:
+    """The centroid from per-edge half-chords to ``p`` (spatial parts ``xs: (..., M, D)``)."""
+    s = c.sqrt()
+    xg = nb.gather(xs)  # (..., N, k, D) or (..., E, D)
+    w = nb.w
+    ones = torch.ones_like(xg[..., :1])
+    we = ones if w is None else nb.edge_weights(w.to(xs.dtype)) * ones
+    W = nb.reduce(we)
+    tiny = torch.finfo(xs.dtype).tiny
+    W = torch.where(W.abs() < tiny, torch.full_like(W, tiny), W)
+    xbar = nb.reduce(we * xg) / W  # (..., N, D)
+    m = L._pair(xg, nb.spread(xbar), s).m
+    M = nb.reduce(we * (m * m)) / W
+    Cp = L._cosh_r(torch.linalg.vector_norm(xbar, dim=-1, keepdim=True), s)
+    mu_s = xbar / torch.sqrt(1.0 + 4.0 * M + 4.0 * (M / Cp) ** 2)
+    return L._with_time(mu_s, c.rsqrt())
+
+
+def neighbour_centroid_lorentz(x: Tensor, idx: Tensor, weights: Tensor | None, c: Tensor) -> Tensor:
+    """Lorentzian centroid of every k-neighbourhood, ``x: (..., M, D+1)``, ``idx: (..., N, k)``,
+    ``weights: (..., N, k)`` or ``None`` ``-> (..., N, D+1)``; see :func:`centroid_lorentz`."""
+    return centroid_lorentz(x, Neighbourhoods(idx, weights), c)
+
+
+def edge_centroid_lorentz(
+    x: Tensor, src: Tensor, dst: Tensor, num_targets: int, weights: Tensor | None, c: Tensor
+) -> Tensor:
+    """Lorentzian centroid of the sources of each target's edges, ``x: (..., M, D+1)``,
+    ``src, dst: (E,)`` ``-> (..., num_targets, D+1)``; see :func:`centroid_lorentz`."""
+    return centroid_lorentz(x, EdgeList(src, dst, num_targets, weights), c)
