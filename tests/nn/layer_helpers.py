@@ -25,8 +25,8 @@ def random_points(
 ) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
     v = torch.randn(*shape, generator=g, dtype=dtype) * scale
-    with torch.no_grad():
-        return manifold.to(dtype).expmap0(v)
+    with torch.no_grad():  # (..., D) features: (..., D + 1) points on the hyperboloid
+        return manifold.to(dtype).expmap0_features(v)
 
 
 def randomise_biases(module: torch.nn.Module, scale: float = 0.5, seed: int = 1) -> None:
@@ -35,9 +35,9 @@ def randomise_biases(module: torch.nn.Module, scale: float = 0.5, seed: int = 1)
     g = torch.Generator().manual_seed(seed)
     for m in module.modules():
         if isinstance(m, hypergeo.nn.MobiusLinear) and m.bias is not None:
-            u = torch.randn(m.bias.shape, generator=g, dtype=m.bias.dtype) * scale
+            u = torch.randn(m.out_features, generator=g, dtype=m.bias.dtype) * scale
             with torch.no_grad():
-                m.bias.copy_(m.manifold.to(u.dtype).expmap0(u))
+                m.bias.copy_(m.manifold.to(u.dtype).expmap0_features(u))
 
 
 def inside(manifold: hypergeo.Manifold, x: torch.Tensor) -> bool:
