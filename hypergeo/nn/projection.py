@@ -6,6 +6,7 @@ import torch
 from torch import Tensor, nn
 
 from ..manifolds import Manifold
+from ..manifolds import poincare as P
 from ..manifolds import validation as V
 from ._checks import check_manifold, check_on
 
@@ -52,7 +53,8 @@ class ExpMap0(nn.Module):
     def forward(self, v: Tensor) -> Tensor:
         """Map tangent vectors at the origin ``v: (..., D)`` to points."""
         if V.active():
-            self.manifold.check_vector(v, "v")
+            P._check_point(v, "v")  # features (..., D): any finite vector
+            V.check_finite(v, "v", "tangent vectors", force=True)
         with V.trusted():
             return self.manifold.expmap0_features(clip_features(v, self.clip_r))
 

@@ -35,11 +35,17 @@ TOL = {
     "DHGC-edges": 0.01,
     "IHGC": 0.03,
     "PoincareMLR": 1e-6,
+    "L-MobiusLinear": 0.01,
+    "L-DHGC": 0.01,
+    "L-IHGC": 0.03,
+    "L-PoincareMLR": 1e-6,
 }
 
 
 def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
-    return float((a.float() - b).norm() / b.norm())
+    if a.shape[-1] != b.shape[-1] or not a.is_floating_point():
+        raise AssertionError("shapes differ")
+    return float((a.float() - b).detach().norm() / b.detach().norm())
 
 
 def test_manifold_ops_are_float32_islands() -> None:
@@ -87,6 +93,31 @@ def test_half_inputs_under_autocast_are_computed_in_float32() -> None:
         BALL.logmap0(edge.float())
 
 
+def test_hyperboloid_ops_are_float32_islands() -> None:
+    H = hypergeo.Lorentz(c=1.0)
+    x = random_points(H, 2, 200, 16, scale=1.5)  # out to s r ~ 8
+    y = random_points(H, 2, 50, 16, scale=1.5, seed=1)
+    ops = {
+        "cdist": lambda: H.cdist(x, y),
+        "knn": lambda: hypergeo.knn(x, 8, y, manifold=H).dist,
+        "knn_indices": lambda: hypergeo.knn_indices(x, 8, manifold=H),
+        "knn_graph": lambda: hypergeo.knn_graph(x[0], 6, manifold=H, loop=True),
+        "neighbour_midpoint": lambda: neighbour_midpoint(
+            x, hypergeo.knn_indices(x, 6, manifold=H), manifold=H
+        ),
+        "expmap0_features": lambda: H.expmap0_features(y[0, :5, 1:]),
+    }
+    for name, op in ops.items():
+        ref = op()
+        with torch.autocast(**BF16):
+            got = op()
+        assert got.dtype == ref.dtype, name
+        assert torch.equal(got, ref), name
+    with torch.autocast(**BF16):  # half inputs: searched in float32
+        idx = hypergeo.knn_indices(x.bfloat16(), 5, manifold=H)
+    assert idx.shape == (2, 200, 5)
+
+
 def _layer_cases():
     torch.manual_seed(0)
     x = random_points(BALL, 2, 120, 16, scale=1.0)
@@ -98,7 +129,16 @@ def _layer_cases():
     for m in (lin, dhgc, given, ihgc):
         randomise_biases(m)
     maps = (torch.randn(2, 4, 8, 8), torch.randn(2, 5, 4, 4), torch.randn(2, 6, 4, 4))
+    H = hypergeo.Lorentz(c=1.0)
+    xh = random_points(H, 2, 120, 16, scale=1.0)
+    lin_h, dhgc_h, ihgc_h = MobiusLinear(16, 16, H), DHGC(16, 16, 8, H), IHGC(16, 4, 5, 6, 7, 4, H)
+    for m in (lin_h, dhgc_h, ihgc_h):
+        randomise_biases(m)
     return {
+        "L-MobiusLinear": (lin_h, (xh,)),
+        "L-DHGC": (dhgc_h, (xh,)),
+        "L-IHGC": (ihgc_h, (xh, *maps)),
+        "L-PoincareMLR": (PoincareMLR(16, 5, H), (xh,)),
         "MobiusLinear": (lin, (x,)),
         "HypAct": (HypAct(torch.nn.Tanh(), BALL), (x,)),
         "DHGC": (dhgc, (x,)),
@@ -117,14 +157,16 @@ def test_layers_under_bfloat16_autocast(name: str) -> None:
         out = layer(*leaves)
     # points and MLR logits come out as float32 (the manifold step is the island); IHGC's
     # features are a Euclidean attention output and follow autocast
-    assert out.dtype == (torch.bfloat16 if name == "IHGC" else torch.float32)
+    assert out.dtype == (torch.bfloat16 if name.endswith("IHGC") else torch.float32)
     assert torch.isfinite(out).all()
     assert _rel(out, ref) <= TOL[name]
     out.float().square().sum().backward()
     for t in [*leaves, *layer.parameters()]:
         if t.grad is not None:
             assert torch.isfinite(t.grad).all()
-    if name not in ("IHGC", "PoincareMLR"):
+    if name.startswith("L-") and not name.endswith(("IHGC", "MLR")):
+        layer.manifold.check_point(out.detach(), "out")  # still points of the hyperboloid
+    elif not name.endswith(("IHGC", "PoincareMLR")):
         assert bool((out.norm(dim=-1) < 1).all())  # still points of the ball
 
 

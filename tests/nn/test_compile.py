@@ -87,7 +87,32 @@ def fixed_graph_cases() -> dict[str, tuple[torch.nn.Module, torch.Tensor]]:
     }
 
 
-CASES = fixed_graph_cases()
+def lorentz_cases() -> dict[str, tuple[torch.nn.Module, torch.Tensor]]:
+    """The hyperboloid's versions of the layers (points ``(..., D + 1)``)."""
+    torch.manual_seed(0)
+    H = hypergeo.Lorentz(c=0.8)
+    x = random_points(H, 30, 4, scale=0.7, seed=3)
+    lin = MobiusLinear(4, 5, H)
+    dhgc = DHGC(4, 6, None, H)
+    for m in (lin, dhgc):
+        randomise_biases(m)
+    mlr = PoincareMLR(4, 3, H)
+    with torch.no_grad():
+        mlr.offset.copy_(H.expmap0_features(0.5 * torch.randn(3, 4)))
+    return {
+        "L-MobiusLinear": (lin, x),
+        "L-HypAct": (HypAct(torch.nn.Tanh(), H), x),
+        "L-neighbour_midpoint": (
+            Call(lambda x: neighbour_midpoint(x, IDX, manifold=H, mask=MASK)),
+            x.unsqueeze(0),
+        ),
+        "L-edge_midpoint": (Call(lambda x: edge_midpoint(x, EI, manifold=H)), x),
+        "L-DHGC-edge_index": (Call(dhgc, EI), x),
+        "L-PoincareMLR": (mlr, x),
+    }
+
+
+CASES = {**fixed_graph_cases(), **lorentz_cases()}
 
 
 def _grads(module: torch.nn.Module, x: torch.Tensor):
@@ -133,6 +158,10 @@ def test_dynamic_graph_costs_one_break_per_search() -> None:
     assert torch._dynamo.explain(ihgc)(mesh, *maps).graph_break_count == 4  # four searches
     compiled = torch.compile(dyn, backend="aot_eager")
     torch.testing.assert_close(compiled(X.unsqueeze(0)), dyn(X.unsqueeze(0)))
+    H = hypergeo.Lorentz(c=0.8)
+    on_h = DHGC(4, 6, 5, H)
+    xh = random_points(H, 30, 4, scale=0.7, seed=3)
+    assert torch._dynamo.explain(on_h)(xh.unsqueeze(0)).graph_break_count == 1
 
 
 def test_validation_still_runs_in_eager_after_compiling() -> None:

@@ -22,6 +22,7 @@ from hypergeo.nn import (
     HypAct,
     LogMap0,
     MobiusLinear,
+    PoincareMLR,
     beta_concat,
     edge_midpoint,
     einstein_midpoint,
@@ -97,3 +98,56 @@ def test_wrong_feature_size_is_reported_with_the_argument_and_its_shape(case: st
         call(bad)
     with pytest.raises(ValueError, match=r"^shallow must be a feature map .*\(2, 3, 4, 4\)"):
         _ihgc("shallow")(torch.randn(2, 3, 4, 4))  # 3 channels, 4 expected
+
+
+# --- the same layers on the hyperboloid: points (..., D + 1) ---------------------------------
+
+HYP = hypergeo.Lorentz(c=0.7)
+HPTS = random_points(HYP, 2, 10, 3)
+IHGC_HYP = IHGC(3, 4, 5, 6, 7, k=2, manifold=HYP)
+
+
+def _ihgc_hyp(t: torch.Tensor) -> torch.Tensor:
+    return IHGC_HYP(t, MAPS["shallow"], MAPS["deep_hand"], MAPS["deep_obj"])
+
+
+H_CASES: dict[str, tuple[Callable[[torch.Tensor], object], str, torch.Tensor, bool]] = {
+    "MobiusLinear": (MobiusLinear(3, 4, HYP), "x", HPTS, True),
+    "HypAct": (HypAct(torch.nn.ReLU(), HYP), "x", HPTS, True),
+    "LogMap0": (LogMap0(HYP), "x", HPTS, True),
+    "ExpMap0": (ExpMap0(HYP), "v", torch.randn(2, 10, 3), False),
+    "DHGC": (DHGC(3, 4, 2, HYP), "x", HPTS, True),
+    "DHGC-edges": (lambda x: DHGC(3, 4, None, HYP)(x, EDGES), "x", HPTS, True),
+    "IHGC-mesh": (_ihgc_hyp, "mesh", HPTS, True),
+    "neighbour_midpoint": (lambda x: neighbour_midpoint(x, IDX, manifold=HYP), "x", HPTS, True),
+    "edge_midpoint": (lambda x: edge_midpoint(x, EDGES, manifold=HYP), "x", HPTS, True),
+    "beta_concat": (lambda x: beta_concat([HPTS, x], manifold=HYP), r"xs\[1\]", HPTS, True),
+    "PoincareMLR": (PoincareMLR(3, 5, HYP), "x", HPTS, True),
+}
+
+
+@pytest.mark.parametrize("case", list(H_CASES))
+def test_hyperboloid_nan_and_points_off_it_are_reported_by_name(case: str) -> None:
+    call, name, good, is_point = H_CASES[case]
+    call(good)
+    bad = good.clone()
+    bad.view(-1)[4] = float("nan")
+    with pytest.raises(ValueError, match=rf"^{name} must contain only finite.*{_shape(bad)}"):
+        call(bad)
+    if is_point:
+        off = good.clone()
+        off[..., 0] *= 2  # x0 no longer sqrt(1/c + |x_1:|^2)
+        with pytest.raises(
+            ValueError, match=rf"^{name} must lie on the hyperboloid.*{_shape(off)}"
+        ):
+            call(off)
+
+
+@pytest.mark.parametrize("case", ["MobiusLinear", "DHGC", "DHGC-edges", "IHGC-mesh", "PoincareMLR"])
+def test_hyperboloid_sizes_count_the_time_coordinate(case: str) -> None:
+    """A ball-sized input (D coordinates) for a layer of dimension D on the hyperboloid is
+    refused, naming the D + 1 coordinates it expects."""
+    call, name, good, _ = H_CASES[case]
+    bad = good[..., 1:]
+    with pytest.raises(ValueError, match=rf"^{name} must have shape .*4\).*{_shape(bad)}"):
+        call(bad)
