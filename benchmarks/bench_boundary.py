@@ -20,6 +20,7 @@ from collections.abc import Callable
 
 import pytest
 import torch
+from report import write_lines
 
 import hypergeo
 from hypergeo.nn import DHGC
@@ -132,8 +133,4 @@ def _table(pytestconfig: pytest.Config):
         for name in LAYOUTS:
             if name in RESULTS:
                 lines.append(f"| {name} | {RESULTS[name]:.1f} | {RESULTS[name] / dense:.2f} |")
-    tr = pytestconfig.pluginmanager.get_plugin("terminalreporter")
-    capman = pytestconfig.pluginmanager.getplugin("capturemanager")
-    with capman.global_and_fixture_disabled():
-        for line in lines:
-            tr.write_line(line)
+    write_lines(pytestconfig, lines)

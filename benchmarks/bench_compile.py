@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from report import write_lines
 
 import hypergeo
 from hypergeo.nn import DHGC, MobiusLinear
@@ -77,8 +78,4 @@ def _table(pytestconfig: pytest.Config):
         e, c = RESULTS.get((name, "eager")), RESULTS.get((name, "compiled"))
         if e and c:
             lines.append(f"| {name} | {e:.1f} | {c:.1f} | {c / e:.2f} |")
-    tr = pytestconfig.pluginmanager.get_plugin("terminalreporter")
-    capman = pytestconfig.pluginmanager.getplugin("capturemanager")
-    with capman.global_and_fixture_disabled():
-        for line in lines:
-            tr.write_line(line)
+    write_lines(pytestconfig, lines)

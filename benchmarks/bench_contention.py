@@ -21,6 +21,7 @@ from collections.abc import Callable
 
 import pytest
 import torch
+from report import write_lines
 
 import hypergeo
 from hypergeo.nn import DHGC, IHGC
@@ -117,8 +118,4 @@ def _table(pytestconfig: pytest.Config):
             f"| {name} | {r['idle_1']:.1f} | {r['busy_default']:.1f} | "
             f"{r['busy_default'] / r['idle_1']:.2f}x |"
         )
-    tr = pytestconfig.pluginmanager.get_plugin("terminalreporter")
-    capman = pytestconfig.pluginmanager.getplugin("capturemanager")
-    with capman.global_and_fixture_disabled():
-        for line in lines:
-            tr.write_line(line)
+    write_lines(pytestconfig, lines)

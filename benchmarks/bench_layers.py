@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import pytest
 import torch
+from report import write_lines
 
 import hypergeo
 from hypergeo.nn import DHGC, IHGC
@@ -96,7 +97,6 @@ def _ratio_table(pytestconfig: pytest.Config):
     torch.set_num_threads(before)
     if not RESULTS:
         return
-    tr = pytestconfig.pluginmanager.get_plugin("terminalreporter")
     lines = [
         "",
         "| layer | mesh | H median (ms) | EU median (ms) | H / EU | H saved MiB | EU saved MiB |",
@@ -112,7 +112,4 @@ def _ratio_table(pytestconfig: pytest.Config):
                     f"{h['saved_MiB']:.1f} | {e['saved_MiB']:.1f} |"
                 )
     lines.append(f"torch {torch.__version__}, {threads} thread(s), B={B}, k={K}, float32")
-    capman = pytestconfig.pluginmanager.getplugin("capturemanager")
-    with capman.global_and_fixture_disabled():  # teardown output is captured otherwise
-        for line in lines:
-            tr.write_line(line)
+    write_lines(pytestconfig, lines)

@@ -25,6 +25,7 @@ from collections.abc import Callable
 import geoopt
 import pytest
 import torch
+from report import write_lines
 from torch.profiler import ProfilerActivity, profile
 
 import hypergeo
@@ -276,8 +277,4 @@ def _table(pytestconfig: pytest.Config):
         f"torch {torch.__version__}, geoopt {geoopt.__version__}, {threads} thread(s), float32, "
         f"load average {load:.2f} at the end"
     )
-    tr = pytestconfig.pluginmanager.get_plugin("terminalreporter")
-    capman = pytestconfig.pluginmanager.getplugin("capturemanager")
-    with capman.global_and_fixture_disabled():
-        for line in lines:
-            tr.write_line(line)
+    write_lines(pytestconfig, lines)
