@@ -9,9 +9,9 @@ checks are structural and always run.
 
 The switch follows ``torch.distributions.Distribution.set_default_validate_args``:
 :func:`set_default_validate_args` turns the value checks off (or on again) for the whole
-process. Inside code compiled by ``torch.compile`` the value checks are skipped (they would need the
-host to read the data). Internal calls between hypergeo functions skip re-validation: a
-layer checks its inputs once and runs its inner steps under :func:`trusted`.
+process. Inside code compiled by ``torch.compile`` the value checks are skipped (they
+would need the host to read the data). Internal calls between hypergeo functions skip
+re-validation: a layer checks its inputs once and runs its inner steps under :func:`trusted`.
 """
 
 from __future__ import annotations
