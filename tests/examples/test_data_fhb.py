@@ -54,5 +54,5 @@ def test_corrupt_annotation_names_the_file(tmp_path: Path) -> None:
     write_tiny_fhb(tmp_path, frames=2)
     skel = tmp_path / "Hand_pose_annotation_v1" / "Subject_1" / "open_juice_bottle" / "1"
     (skel / "skeleton.txt").write_text("0 1 2 3\n")
-    with pytest.raises(CorruptFileError, match=r"skeleton\.txt line 1: expected 64 values"):
+    with pytest.raises(CorruptFileError, match=r"skeleton\.txt: line 1: expected 64 values"):
         FHBDataset(tmp_path, "train")

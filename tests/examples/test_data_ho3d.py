@@ -90,10 +90,12 @@ def test_bad_data(tmp_path: Path) -> None:
     write_tiny_ho3d(tmp_path, tmp_path / "ycb", seqs=("AB1",), frames=2)
     (tmp_path / "train" / "AB1" / "rgb" / "0001.png").unlink()
     ds = HO3DDataset(tmp_path, "train", ycb_root=tmp_path / "ycb", val_every=None)
-    with pytest.raises(MissingFileError, match=r"sample 1: missing file .*0001\.png"):
+    with pytest.raises(MissingFileError, match=r"sample 1: missing image .*0001\.png"):
         ds[1]
     (tmp_path / "train" / "AB1" / "meta" / "0000.pkl").write_bytes(b"junk")
-    with pytest.raises(CorruptFileError, match=r"sample 0: corrupt pickle file .*0000\.pkl"):
+    with pytest.raises(
+        CorruptFileError, match=r"sample 0: meta pickle .*0000\.pkl: not a complete pickle"
+    ):
         ds[0]
     (tmp_path / "ycb" / "models" / "003_cracker_box" / "textured_simple.obj").write_text("v 1 x\n")
     write_tiny_ho3d(tmp_path, tmp_path / "ycb2", seqs=("AB2",), frames=1)

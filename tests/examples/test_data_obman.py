@@ -30,6 +30,7 @@ KEYS = {
     "sample_id",
     "dataset",
     "has_hand_pose",
+    "has_hand_betas",
     "has_hand_verts",
     "has_hand_joints3d",
     "has_obj_verts",
@@ -136,22 +137,32 @@ def test_missing_and_corrupt_files_name_file_and_index(tmp_path: Path) -> None:
     ds = ObManDataset(tmp_path, "train", shapenet_root=tmp_path / "ShapeNetCore.v2")
     img = tmp_path / "train" / "rgb" / "00000001.jpg"
     img.unlink()
-    with pytest.raises(MissingFileError, match=r"sample 1: missing file .*00000001\.jpg"):
+    with pytest.raises(
+        MissingFileError, match=r"sample 1: missing image .*00000001\.jpg: no such file"
+    ):
         ds[1]
     img.write_bytes(b"not a jpeg")
-    with pytest.raises(CorruptFileError, match=r"sample 1: corrupt image file .*00000001\.jpg"):
+    with pytest.raises(
+        CorruptFileError, match=r"sample 1: image .*00000001\.jpg: cannot be decoded"
+    ):
         ds[1]
     meta = tmp_path / "train" / "meta" / "00000002.pkl"
     meta.write_bytes(b"\x80\x04garbage")
-    with pytest.raises(CorruptFileError, match=r"sample 2: corrupt pickle file .*00000002\.pkl"):
+    with pytest.raises(
+        CorruptFileError, match=r"sample 2: meta pickle .*00000002\.pkl: not a complete pickle"
+    ):
         ds[2]
     with open(meta, "wb") as f:
         pickle.dump({"coords_3d": np.zeros((21, 3))}, f)
-    with pytest.raises(CorruptFileError, match=r"sample 2: meta file .*00000002\.pkl lacks"):
+    with pytest.raises(
+        CorruptFileError, match=r"sample 2: meta pickle .*00000002\.pkl: lacks the key"
+    ):
         ds[2]
     model = (
         tmp_path / "ShapeNetCore.v2" / "02876657" / f"{0:032x}" / "models" / "model_normalized.pkl"
     )
     model.unlink()
-    with pytest.raises(MissingFileError, match=r"sample 0: missing file .*model_normalized\.obj"):
+    with pytest.raises(
+        MissingFileError, match=r"sample 0: missing OBJ mesh .*model_normalized\.obj"
+    ):
         ds[0]

@@ -312,7 +312,7 @@ class TestManoPickle:
         path = tmp_path / "MANO_RIGHT.pkl"
         with path.open("wb") as fh:
             pickle.dump({"v_template": Path("x")}, fh, protocol=2)  # pathlib is not allowed
-        with pytest.raises(ValueError, match=r"MANO_RIGHT\.pkl.*not allowed"):
+        with pytest.raises(ValueError, match=r"MANO_RIGHT\.pkl.*refused global 'pathlib\."):
             from_mano_pickle(path)
 
     def test_side_from_name_or_argument(self, tmp_path):

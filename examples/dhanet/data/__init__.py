@@ -7,8 +7,8 @@ Sample dict (one per ``__getitem__``; mm, root-relative, OpenCV camera axes):
 ``hand_joints2d (21, 2)`` pixels; ``hand_betas (10,)``; ``hand_pose (3 + ncomps,)``;
 ``obj_verts3d (V, 3)``; ``obj_faces (F, 3)`` int64; ``obj_points3d (600, 3)``;
 ``root_joint_cam (3,)`` (wrist, camera frame, mm); ``K (3, 3)``; ``side``; ``sample_id``;
-``dataset``; flags ``has_hand_pose``, ``has_hand_verts``, ``has_hand_joints3d``,
-``has_obj_verts``.
+``dataset``; flags ``has_hand_pose``, ``has_hand_betas``, ``has_hand_verts``,
+``has_hand_joints3d``, ``has_obj_verts``.
 """
 
 from examples.dhanet.data.collate import collate

@@ -24,8 +24,9 @@ from typing import Any
 import numpy as np
 
 from examples.dhanet.data.base import HandCropDataset, check_index
-from examples.dhanet.data.io import CorruptFileError, MissingFileError, load_image, require_dir
+from examples.dhanet.data.io import DataFileError, load_image, require_dir
 from examples.dhanet.data.transforms import AugmentConfig, RawSample
+from examples.dhanet.files import require_file
 from examples.dhanet.shapes import sample_surface
 
 __all__ = ["FHB_CAM_EXTR", "FHB_CAM_INTR", "FHB_TO_MANOPTH", "FHBDataset", "load_ply"]
@@ -54,42 +55,66 @@ _LAYOUT = (
 
 def load_ply(path: Path, index: int | str) -> tuple[np.ndarray, np.ndarray]:
     """Vertices and triangles of a PLY mesh (through trimesh) -> ``(V, 3)``, ``(F, 3)``."""
-    if not path.is_file():
-        raise MissingFileError(f"sample {index}: missing file {path}")
+    require_file(path, "PLY mesh", index)
     try:
         import trimesh
     except ImportError as err:  # pragma: no cover - depends on the environment
         raise ImportError("FHB object models (.ply) need trimesh: pip install trimesh") from err
     try:
         mesh = trimesh.load(path, force="mesh", process=False)
-        verts = np.asarray(mesh.vertices, dtype=np.float64)
-        faces = np.asarray(mesh.faces, dtype=np.int64)
-    except Exception as err:
-        raise CorruptFileError(f"sample {index}: corrupt PLY file {path}: {err}") from err
-    if len(verts) == 0 or len(faces) == 0:
-        raise CorruptFileError(f"sample {index}: corrupt PLY file {path}: empty mesh")
+        verts = np.asarray(mesh.vertices, dtype=np.float64).reshape(-1, 3)
+        faces = np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3)
+    except Exception as err:  # trimesh raises many types on bad input
+        raise DataFileError(
+            path, f"cannot be read ({type(err).__name__}: {err})", kind="PLY mesh", sample=index
+        ) from err
+    if len(verts) == 0 or len(faces) == 0 or faces.min() < 0 or faces.max() >= len(verts):
+        raise DataFileError(
+            path,
+            f"{len(verts)} vertices, {len(faces)} faces (expected both > 0 with valid indices)",
+            kind="PLY mesh",
+            sample=index,
+        )
+    if not np.isfinite(verts).all():
+        raise DataFileError(path, "non-finite vertex coordinates", kind="PLY mesh", sample=index)
     return verts, faces
 
 
 def _read_table(path: Path, width: int, what: str) -> dict[int, np.ndarray]:
-    """Rows ``frame v_1 .. v_width`` of a whitespace table -> {frame: (width,)}."""
-    if not path.is_file():
-        raise MissingFileError(f"sample {what}: missing file {path}")
+    """Rows ``frame v_1 .. v_width`` of a whitespace table -> {frame: (width,)}; an empty,
+    undecodable or ragged table, or non-finite values, are errors."""
+    require_file(path, "annotation", what)
+    try:
+        text = path.read_bytes().decode("ascii")
+    except UnicodeDecodeError as err:
+        raise DataFileError(
+            path, f"not a text table ({err})", kind="annotation", sample=what
+        ) from err
     rows: dict[int, np.ndarray] = {}
-    with open(path) as f:
-        for n, line in enumerate(f):
-            parts = line.split()
-            if not parts:
-                continue
-            if len(parts) != width + 1:
-                raise CorruptFileError(
-                    f"sample {what}: corrupt file {path} line {n + 1}: expected {width + 1} "
-                    f"values, got {len(parts)}"
-                )
-            try:
-                rows[int(parts[0])] = np.asarray(parts[1:], dtype=np.float64)
-            except ValueError as err:
-                raise CorruptFileError(f"sample {what}: corrupt file {path} line {n + 1}") from err
+    for n, line in enumerate(text.splitlines()):
+        parts = line.split()
+        if not parts:
+            continue
+        if len(parts) != width + 1:
+            raise DataFileError(
+                path,
+                f"line {n + 1}: expected {width + 1} values, got {len(parts)}",
+                kind="annotation",
+                sample=what,
+            )
+        try:
+            values = np.asarray(parts[1:], dtype=np.float64)
+            rows[int(parts[0])] = values
+        except ValueError as err:
+            raise DataFileError(
+                path, f"line {n + 1}: {err}", kind="annotation", sample=what
+            ) from err
+        if not np.isfinite(values).all():
+            raise DataFileError(
+                path, f"line {n + 1}: non-finite values", kind="annotation", sample=what
+            )
+    if not rows:
+        raise DataFileError(path, "no rows", kind="annotation", sample=what)
     return rows
 
 

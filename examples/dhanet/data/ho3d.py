@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from examples.dhanet.data.base import HandCropDataset, check_index
-from examples.dhanet.data.io import CorruptFileError, load_image, load_obj, load_pickle, require_dir
+from examples.dhanet.data.io import DataFileError, load_image, load_obj, load_pickle, require_dir
 from examples.dhanet.data.transforms import (
     AugmentConfig,
     RawSample,
@@ -134,6 +134,13 @@ class HO3DDataset(HandCropDataset):
         seq_dir, frame = self.frames[index]
         meta_path = seq_dir / "meta" / f"{frame}.pkl"
         meta = load_pickle(meta_path, index)
+        if not isinstance(meta, dict):
+            raise DataFileError(
+                meta_path,
+                f"expected a dict, got {type(meta).__name__}",
+                kind="meta pickle",
+                sample=index,
+            )
         rgb = seq_dir / "rgb" / f"{frame}.png"
         if not rgb.is_file() and (seq_dir / "rgb" / f"{frame}.jpg").is_file():
             rgb = seq_dir / "rgb" / f"{frame}.jpg"
@@ -144,38 +151,53 @@ class HO3DDataset(HandCropDataset):
             obj_name = str(meta["objName"])
             obj_rot = axis_angle_matrix(np.asarray(meta["objRot"]).reshape(3))
             obj_trans = np.asarray(meta["objTrans"], dtype=np.float64).reshape(3)
-        except (KeyError, TypeError, ValueError) as err:
-            raise CorruptFileError(
-                f"sample {index}: bad or missing key in {meta_path}: {err}"
+            hp, hb = meta.get("handPose"), meta.get("handBeta")
+            if hp is not None and hb is not None:
+                pose48 = np.asarray(hp, dtype=np.float64).reshape(48)
+                betas = np.asarray(hb, dtype=np.float64).reshape(10)
+                hand_trans = np.asarray(meta["handTrans"], dtype=np.float64).reshape(1, 3)
+            else:
+                pose48 = betas = hand_trans = None
+            box = meta.get("handBoundingBox")
+            box = None if box is None else np.asarray(box, dtype=np.float64).reshape(4)
+        except KeyError as err:
+            raise DataFileError(
+                meta_path, f"lacks the key {err}", kind="meta pickle", sample=index
+            ) from err
+        except (TypeError, ValueError) as err:
+            raise DataFileError(
+                meta_path, f"bad values ({err})", kind="meta pickle", sample=index
             ) from err
         has_joints = j3d.shape == (21, 3)
         if not has_joints and j3d.size != 3:
-            raise CorruptFileError(
-                f"sample {index}: {meta_path} key 'handJoints3D': expected shape (21, 3) or (3,),"
-                f" got {j3d.shape}"
+            raise DataFileError(
+                meta_path,
+                f"key 'handJoints3D': expected shape (21, 3) or (3,), got {j3d.shape}",
+                kind="meta pickle",
+                sample=index,
             )
         if has_joints:
             joints_cam = j3d[list(MANO_TO_MANOPTH)] @ _E.T * 1000.0
         else:
             joints_cam = np.repeat(j3d.reshape(1, 3) @ _E.T * 1000.0, 21, axis=0)
-        verts_cam = pose = betas = None
-        hp = meta.get("handPose")
-        if hp is not None and meta.get("handBeta") is not None:
-            pose48 = np.asarray(hp, dtype=np.float64).reshape(48)
-            betas = np.asarray(meta["handBeta"], dtype=np.float64).reshape(10)
-            if self.hand_layer is not None and self.components is not None:
-                trans = np.asarray(meta["handTrans"], dtype=np.float64).reshape(1, 3)
-                with torch.no_grad():
-                    out = self.hand_layer(
-                        torch.as_tensor(pose48[None], dtype=torch.float32),
-                        torch.as_tensor(betas[None], dtype=torch.float32),
-                        torch.as_tensor(trans, dtype=torch.float32),
-                    )
-                verts_cam = out.verts[0].double().numpy() @ _E.T
-                coeffs = (pose48[3:] - self.hands_mean) @ self.components.T
-                glob = matrix_axis_angle(_E @ axis_angle_matrix(pose48[:3]))
-                pose = np.concatenate([glob, coeffs[: self.ncomps]])
-        box = meta.get("handBoundingBox")
+        arrays = [K, j3d, obj_trans] + [
+            a for a in (pose48, betas, hand_trans, box) if a is not None
+        ]
+        if not all(np.isfinite(a).all() for a in arrays):
+            raise DataFileError(meta_path, "non-finite values", kind="meta pickle", sample=index)
+        verts_cam = pose = None
+        have_hand = pose48 is not None and betas is not None and hand_trans is not None
+        if have_hand and self.hand_layer is not None and self.components is not None:
+            with torch.no_grad():
+                out = self.hand_layer(
+                    torch.as_tensor(pose48[None], dtype=torch.float32),
+                    torch.as_tensor(betas[None], dtype=torch.float32),
+                    torch.as_tensor(hand_trans, dtype=torch.float32),
+                )
+            verts_cam = out.verts[0].double().numpy() @ _E.T
+            coeffs = (pose48[3:] - self.hands_mean) @ self.components.T
+            glob = matrix_axis_angle(_E @ axis_angle_matrix(pose48[:3]))
+            pose = np.concatenate([glob, coeffs[: self.ncomps]])
         obj_verts = obj_faces = obj_points = None
         if self.ycb_root is not None:
             mv, mf, mp = self._object(obj_name, index)

@@ -1,14 +1,15 @@
 """File access shared by the loaders: every failure names the file and the sample index.
 
-A missing file raises :class:`MissingFileError` (a ``FileNotFoundError``), an unreadable one
-:class:`CorruptFileError` (a ``ValueError``), a data set root without the expected folders
-:class:`LayoutError` (a ``FileNotFoundError`` naming the folder it expected).
+Every bad file raises :class:`~examples.dhanet.files.DataFileError` (a ``ValueError``): a
+missing one its subclass :class:`MissingFileError` (also a ``FileNotFoundError``), a data set
+root without the expected folders :class:`LayoutError` (also a ``FileNotFoundError``, naming
+the folder it expected). ``CorruptFileError`` is another name of ``DataFileError``. Pickles
+go through the restricted unpickler of :mod:`examples.dhanet.files` (no code runs).
 """
 
 from __future__ import annotations
 
 import os
-import pickle
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -16,8 +17,18 @@ from typing import Any
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
+from examples.dhanet.files import (
+    META_PICKLE,
+    DataFileError,
+    MissingFileError,
+    PickleFormat,
+    require_file,
+)
+from examples.dhanet.files import load_pickle as _load_pickle
+
 __all__ = [
     "CorruptFileError",
+    "DataFileError",
     "LayoutError",
     "MissingFileError",
     "atomic_write_bytes",
@@ -28,16 +39,11 @@ __all__ = [
     "save_obj_text",
 ]
 
-
-class MissingFileError(FileNotFoundError):
-    """A file a sample needs does not exist."""
-
-
-class CorruptFileError(ValueError):
-    """A file exists but cannot be parsed."""
+#: the former name of :class:`DataFileError` (kept for callers that catch it)
+CorruptFileError = DataFileError
 
 
-class LayoutError(FileNotFoundError):
+class LayoutError(DataFileError, FileNotFoundError):
     """A data set root lacks a folder of the expected layout."""
 
 
@@ -45,70 +51,77 @@ def require_dir(path: Path, dataset: str, layout: str) -> Path:
     """Return ``path`` if it is a folder, else raise :class:`LayoutError` naming it and the
     expected ``layout`` (e.g. ``'{root}/{split}/meta/%08d.pkl'``)."""
     if not path.is_dir():
-        raise LayoutError(f"{dataset}: expected folder {path} (layout {layout}); it does not exist")
+        raise LayoutError(
+            path,
+            f"expected this folder (layout {layout}); it does not exist",
+            kind=f"{dataset} folder",
+        )
     return path
 
 
-def _missing(path: Path, index: int | str) -> MissingFileError:
-    return MissingFileError(f"sample {index}: missing file {path}")
-
-
 def load_image(path: Path, index: int | str) -> np.ndarray:
-    """Decode an RGB image file -> ``(H, W, 3)`` uint8."""
-    if not path.is_file():
-        raise _missing(path, index)
+    """Decode an RGB image file -> ``(H, W, 3)`` uint8 (PIL's decompression-bomb limit
+    applies: an image declaring more than twice ``Image.MAX_IMAGE_PIXELS`` is refused)."""
+    require_file(path, "image", index)
     try:
         with Image.open(path) as img:
-            return np.array(img.convert("RGB"))
-    except (UnidentifiedImageError, OSError, SyntaxError) as err:
-        raise CorruptFileError(f"sample {index}: corrupt image file {path}: {err}") from err
-
-
-def load_pickle(path: Path, index: int | str) -> Any:
-    """Unpickle a file (latin1 for Python-2 pickles such as ObMan's and HO-3D's)."""
-    if not path.is_file():
-        raise _missing(path, index)
-    try:
-        with open(path, "rb") as f:
-            return pickle.load(f, encoding="latin1")
+            out = np.array(img.convert("RGB"))
     except (
-        pickle.UnpicklingError,
-        EOFError,
-        AttributeError,
-        ImportError,
+        UnidentifiedImageError,
+        OSError,
+        SyntaxError,
         ValueError,
-        IndexError,
-        TypeError,
+        MemoryError,
+        Image.DecompressionBombError,
     ) as err:
-        raise CorruptFileError(f"sample {index}: corrupt pickle file {path}: {err}") from err
+        raise DataFileError(
+            path, f"cannot be decoded ({type(err).__name__}: {err})", kind="image", sample=index
+        ) from err
+    if out.ndim != 3 or min(out.shape[:2]) < 1:
+        raise DataFileError(path, f"empty image of shape {out.shape}", kind="image", sample=index)
+    return out
+
+
+def load_pickle(path: Path, index: int | str, fmt: PickleFormat = META_PICKLE) -> Any:
+    """Unpickle a data file through the restricted unpickler, allowing ``fmt``'s globals
+    (latin1 for Python-2 pickles such as ObMan's and HO-3D's)."""
+    return _load_pickle(path, fmt, sample=index)
 
 
 def load_obj(path: Path, index: int | str) -> tuple[np.ndarray, np.ndarray]:
     """Read the vertices and faces of a Wavefront OBJ (polygons fan-triangulated, texture and
     normal indices ignored, negative indices resolved) -> ``(verts (V, 3) float32, faces (F, 3)
-    int64)``."""
-    if not path.is_file():
-        raise _missing(path, index)
+    int64)``; non-finite coordinates, out-of-range indices or an empty mesh are errors."""
+    require_file(path, "OBJ mesh", index)
     verts: list[list[float]] = []
     faces: list[list[int]] = []
     try:
         with open(path, encoding="utf-8", errors="replace") as f:
-            for line in f:
+            for n, line in enumerate(f, start=1):
                 if line.startswith("v "):
-                    verts.append([float(t) for t in line.split()[1:4]])
+                    xyz = line.split()[1:4]
+                    if len(xyz) != 3:
+                        raise ValueError(f"line {n}: a vertex with {len(xyz)} coordinates")
+                    verts.append([float(t) for t in xyz])
                 elif line.startswith("f "):
                     ids = [int(t.split("/")[0]) for t in line.split()[1:]]
+                    if len(ids) < 3:
+                        raise ValueError(f"line {n}: a face with {len(ids)} vertices")
                     ids = [i - 1 if i > 0 else len(verts) + i for i in ids]
                     faces.extend([ids[0], ids[k], ids[k + 1]] for k in range(1, len(ids) - 1))
         v = np.asarray(verts, dtype=np.float32).reshape(-1, 3)
         fa = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    except (ValueError, IndexError) as err:
-        raise CorruptFileError(f"sample {index}: corrupt OBJ file {path}: {err}") from err
+    except (ValueError, IndexError, OverflowError) as err:
+        raise DataFileError(path, str(err), kind="OBJ mesh", sample=index) from err
     if len(v) == 0 or len(fa) == 0 or fa.min() < 0 or fa.max() >= len(v):
-        raise CorruptFileError(
-            f"sample {index}: corrupt OBJ file {path}: {len(v)} vertices, {len(fa)} faces"
-            " (expected both > 0 with valid indices)"
+        raise DataFileError(
+            path,
+            f"{len(v)} vertices, {len(fa)} faces (expected both > 0 with valid indices)",
+            kind="OBJ mesh",
+            sample=index,
         )
+    if not np.isfinite(v).all():
+        raise DataFileError(path, "non-finite vertex coordinates", kind="OBJ mesh", sample=index)
     return v, fa
 
 

@@ -32,14 +32,9 @@ import numpy as np
 from torch.utils.data import Dataset
 
 from examples.dhanet.data.base import check_index
-from examples.dhanet.data.io import (
-    CorruptFileError,
-    load_image,
-    load_obj,
-    load_pickle,
-    require_dir,
-)
+from examples.dhanet.data.io import DataFileError, load_image, load_obj, load_pickle, require_dir
 from examples.dhanet.data.transforms import AugmentConfig, EpochAugmentMixin, RawSample, make_sample
+from examples.dhanet.files import ARRAY_PICKLE, MESH_PICKLE
 from examples.dhanet.shapes import sample_surface
 
 __all__ = ["OBMAN_K", "OPENGL_TO_OPENCV", "ObManDataset", "SyntheticDataset"]
@@ -54,8 +49,66 @@ _LAYOUT = "{root}/{split}/{rgb,meta}/%08d.{jpg,pkl}"
 
 def _get(meta: dict[str, Any], key: str, path: Path, index: int) -> Any:
     if key not in meta:
-        raise CorruptFileError(f"sample {index}: meta file {path} lacks the key {key!r}")
+        raise DataFileError(path, f"lacks the key {key!r}", kind="meta pickle", sample=index)
     return meta[key]
+
+
+def _points(value: Any, path: Path, index: int) -> np.ndarray:
+    """A surface-point pickle's content as ``(P, 3)`` float64 (P > 0, finite)."""
+    try:
+        points = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise DataFileError(
+            path, f"not an array of points ({err})", kind="points pickle", sample=index
+        ) from err
+    if points.ndim != 2 or points.shape[1] != 3 or len(points) == 0:
+        raise DataFileError(
+            path,
+            f"expected points of shape (P > 0, 3), got {points.shape}",
+            kind="points pickle",
+            sample=index,
+        )
+    if not np.isfinite(points).all():
+        raise DataFileError(
+            path, "non-finite point coordinates", kind="points pickle", sample=index
+        )
+    return points
+
+
+def _mesh(value: Any, path: Path, index: int) -> tuple[np.ndarray, np.ndarray]:
+    """A mesh pickle's ``{'vertices': (V, 3), 'faces': (F, 3)}`` checked and converted."""
+    if not isinstance(value, dict) or not {"vertices", "faces"} <= set(value):
+        keys = sorted(value) if isinstance(value, dict) else type(value).__name__
+        raise DataFileError(
+            path,
+            f"expected a dict with 'vertices' and 'faces', got {keys}",
+            kind="mesh pickle",
+            sample=index,
+        )
+    try:
+        verts = np.asarray(value["vertices"], dtype=np.float32)
+        faces = np.asarray(value["faces"], dtype=np.int64)
+    except (TypeError, ValueError, OverflowError) as err:
+        raise DataFileError(
+            path, f"bad 'vertices'/'faces' ({err})", kind="mesh pickle", sample=index
+        ) from err
+    if verts.ndim != 2 or verts.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
+        raise DataFileError(
+            path,
+            f"expected vertices (V, 3) and faces (F, 3), got {verts.shape} and {faces.shape}",
+            kind="mesh pickle",
+            sample=index,
+        )
+    if len(verts) == 0 or len(faces) == 0 or faces.min() < 0 or faces.max() >= len(verts):
+        raise DataFileError(
+            path,
+            f"{len(verts)} vertices, {len(faces)} faces (expected both > 0 with valid indices)",
+            kind="mesh pickle",
+            sample=index,
+        )
+    if not np.isfinite(verts).all():
+        raise DataFileError(path, "non-finite vertex coordinates", kind="mesh pickle", sample=index)
+    return verts, faces
 
 
 class ObManDataset(EpochAugmentMixin, Dataset):
@@ -71,7 +124,13 @@ class ObManDataset(EpochAugmentMixin, Dataset):
         flip_left: mirror left hands to right ones (the baseline).
         seed: seeds augmentation and point sampling (per sample: ``(seed, index)``).
         max_samples: keep only the first ``max_samples`` frames.
-        out_size: side of the output image (``None``: the stored size, 256 for ObMan).
+        out_size: side of the output image (``None``: the stored size, 256 for ObMan, with
+            ``crop='full'``; 256 with ``crop='hand'``).
+        crop: ``'full'`` keeps the whole frame (the default here; ObMan's frames are already
+            256 x 256 around the hand); ``'hand'`` crops as obman_train does before its
+            encoder: a square of ``scale_factor`` (2.2) x the larger side of the 2-D joints'
+            box, centred on the box centre truncated to whole pixels, resized to ``out_size``.
+        scale_factor: the crop's size relative to the joints' extent (``crop='hand'``).
     """
 
     name = "obman"
@@ -88,7 +147,14 @@ class ObManDataset(EpochAugmentMixin, Dataset):
         seed: int = 0,
         max_samples: int | None = None,
         out_size: int | None = None,
+        crop: str = "full",
+        scale_factor: float = 2.2,
     ) -> None:
+        if crop not in ("full", "hand"):
+            raise ValueError(f"crop: expected 'full' or 'hand', got {crop!r}")
+        if not scale_factor > 0:
+            raise ValueError(f"scale_factor: expected > 0, got {scale_factor}")
+        self.crop, self.scale_factor = crop, float(scale_factor)
         if split not in _SPLITS:
             raise ValueError(f"split: expected one of {_SPLITS}, got {split!r}")
         if not 0 <= ncomps <= 45:
@@ -131,16 +197,7 @@ class ObManDataset(EpochAugmentMixin, Dataset):
     def _load_mesh(self, path: Path, index: int) -> tuple[np.ndarray, np.ndarray]:
         if path not in self._mesh_cache:
             if path.suffix == ".pkl":
-                mesh = load_pickle(path, index)
-                try:
-                    mesh = (
-                        np.asarray(mesh["vertices"], dtype=np.float32),
-                        np.asarray(mesh["faces"], dtype=np.int64),
-                    )
-                except (KeyError, TypeError, IndexError) as err:
-                    raise CorruptFileError(
-                        f"sample {index}: mesh pickle {path} lacks 'vertices'/'faces': {err}"
-                    ) from err
+                mesh = _mesh(load_pickle(path, index, MESH_PICKLE), path, index)
             else:
                 mesh = load_obj(path, index)
             if len(self._mesh_cache) > 64:
@@ -155,7 +212,12 @@ class ObManDataset(EpochAugmentMixin, Dataset):
         meta_path = self.meta_dir / f"{prefix}.pkl"
         meta = load_pickle(meta_path, index)
         if not isinstance(meta, dict):
-            raise CorruptFileError(f"sample {index}: meta file {meta_path} is not a dict")
+            raise DataFileError(
+                meta_path,
+                f"expected a dict, got {type(meta).__name__}",
+                kind="meta pickle",
+                sample=index,
+            )
         image = load_image(self.rgb_dir / f"{prefix}.jpg", index)
         E = OPENGL_TO_OPENCV
         try:
@@ -166,7 +228,9 @@ class ObManDataset(EpochAugmentMixin, Dataset):
             pca = np.asarray(_get(meta, "pca_pose", meta_path, index), dtype=np.float64)
             scale = float(meta.get("obj_scale", 1.0))
         except (TypeError, ValueError) as err:
-            raise CorruptFileError(f"sample {index}: bad values in {meta_path}: {err}") from err
+            raise DataFileError(
+                meta_path, f"bad values ({err})", kind="meta pickle", sample=index
+            ) from err
         shapes = {
             "coords_3d": (joints, (21, 3)),
             "verts_3d": (verts, (778, 3)),
@@ -175,14 +239,20 @@ class ObManDataset(EpochAugmentMixin, Dataset):
         }
         for key, (val, shape) in shapes.items():
             if val.shape != shape:
-                raise CorruptFileError(
-                    f"sample {index}: {meta_path} key {key!r}: expected shape {shape}, "
-                    f"got {val.shape}"
+                raise DataFileError(
+                    meta_path,
+                    f"key {key!r}: expected shape {shape}, got {val.shape}",
+                    kind="meta pickle",
+                    sample=index,
+                )
+            if not np.isfinite(val).all():
+                raise DataFileError(
+                    meta_path, f"key {key!r}: non-finite values", kind="meta pickle", sample=index
                 )
         model_path, points_path = self._model_paths(meta, meta_path, index)
         mverts, mfaces = self._load_mesh(model_path, index)
         if points_path.is_file():
-            points = np.asarray(load_pickle(points_path, index), dtype=np.float64)
+            points = _points(load_pickle(points_path, index, ARRAY_PICKLE), points_path, index)
         else:
             points = sample_surface(mverts, mfaces, 600, np.random.default_rng((self.seed, index)))
         rng = np.random.default_rng((self.seed, index, 1))
@@ -221,11 +291,16 @@ class ObManDataset(EpochAugmentMixin, Dataset):
     def __getitem__(self, index: int) -> dict[str, Any]:
         raw = self.load_raw(index)
         rng = self._augment_rng(index) if self.augment else None
-        size = self.out_size or max(raw.image.shape[:2])
+        if self.crop == "hand":
+            size = self.out_size or 256
+        else:
+            size = self.out_size or max(raw.image.shape[:2])
         return make_sample(
             raw,
             out_size=size,
-            crop="full",
+            crop=self.crop,
+            scale_factor=self.scale_factor,
+            integer_center=True,
             flip_left=self.flip_left,
             augment=self.augment,
             rng=rng,

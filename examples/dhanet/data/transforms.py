@@ -164,9 +164,17 @@ def _colour_jitter(img: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
     return (np.clip(x, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
 
 
-def _hand_crop(joints2d: np.ndarray, scale_factor: float) -> tuple[np.ndarray, float]:
+def _hand_crop(
+    joints2d: np.ndarray, scale_factor: float, integer_center: bool = False
+) -> tuple[np.ndarray, float]:
+    """Centre of the 2-D box of ``joints2d`` (truncated to whole pixels with
+    ``integer_center``, as obman_train's ``get_annot_center``) and ``scale_factor`` x its
+    larger side (at least 32 px), as obman_train's ``get_annot_scale``."""
     lo, hi = joints2d.min(axis=0), joints2d.max(axis=0)
-    return (lo + hi) / 2, max(float((hi - lo).max()) * scale_factor, 32.0)
+    center = (lo + hi) / 2
+    if integer_center:
+        center = np.trunc(center)
+    return center, max(float((hi - lo).max()) * scale_factor, 32.0)
 
 
 def make_sample(
@@ -179,11 +187,12 @@ def make_sample(
     augment: AugmentConfig | None = None,
     rng: np.random.Generator | None = None,
     ncomps: int = 30,
+    integer_center: bool = False,
 ) -> dict[str, Any]:
     """Flip, crop (``'full'``: the whole image, centred; ``'hand'``: a square of side
-    ``scale_factor`` x the 2-D joint extent around the joints), optionally augment, and return
-    the shared sample dict (see :mod:`examples.dhanet.data`); a missing pose becomes
-    ``zeros(3 + ncomps)``."""
+    ``scale_factor`` x the 2-D joint extent around the joints, its centre truncated to whole
+    pixels with ``integer_center``), optionally augment, and return the shared sample dict
+    (see :mod:`examples.dhanet.data`); a missing pose becomes ``zeros(3 + ncomps)``."""
     if crop not in ("full", "hand"):
         raise ValueError(f"crop: expected 'full' or 'hand', got {crop!r}")
     if augment is not None and rng is None:
@@ -221,9 +230,9 @@ def make_sample(
         box = np.asarray(raw.crop_box, dtype=np.float64).reshape(2, 2)
         if side != raw.side:  # flipped above
             box = _apply_h(mirror, box)
-        center, size = _hand_crop(box, scale_factor)
+        center, size = _hand_crop(box, scale_factor, integer_center)
     elif crop == "hand":
-        center, size = _hand_crop(joints2d, scale_factor)
+        center, size = _hand_crop(joints2d, scale_factor, integer_center)
     else:
         center, size = np.array([(w - 1) / 2, (h - 1) / 2]), float(max(h, w))
     R = np.eye(3)
@@ -279,6 +288,7 @@ def make_sample(
         "sample_id": raw.sample_id,
         "dataset": raw.dataset,
         "has_hand_pose": bool(pose_valid),
+        "has_hand_betas": raw.betas is not None,
         "has_hand_verts": pts["verts"] is not None,
         "has_hand_joints3d": bool(raw.has_hand_joints3d),
         "has_obj_verts": bool(has_obj),

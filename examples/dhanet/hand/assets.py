@@ -10,13 +10,13 @@
 
 from __future__ import annotations
 
-import copyreg
-import pickle
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import numpy as np
+
+from ..files import ARRAYS, SCALARS, DataFileError, PickleFormat, load_npz, load_pickle
 
 __all__ = [
     "BUNDLED_RIGHT",
@@ -109,13 +109,20 @@ class HandAssets:
 
     @classmethod
     def from_npz(cls, path: str | Path) -> HandAssets:
-        """Read buffers written by :meth:`save_npz`."""
-        with np.load(path, allow_pickle=False) as data:
-            kwargs = {f.name: data[f.name] for f in fields(cls)}
-        kwargs["side"] = str(kwargs["side"])
-        for name in ("faces", "kintree_parents", "fingertip_ids"):
-            kwargs[name] = kwargs[name].astype(np.int64)
-        return cls(**kwargs)
+        """Read buffers written by :meth:`save_npz`; a missing, corrupt or truncated file, a
+        missing array or inconsistent shapes raise :class:`~examples.dhanet.files.
+        DataFileError` naming the file."""
+        kwargs: dict[str, Any] = load_npz(path, [f.name for f in fields(cls)], kind="hand assets")
+        try:
+            kwargs["side"] = str(kwargs["side"])
+            for name in ("faces", "kintree_parents", "fingertip_ids"):
+                kwargs[name] = kwargs[name].astype(np.int64)
+            for name, value in kwargs.items():
+                if name != "side" and not np.isfinite(value).all():
+                    raise ValueError(f"{name}: non-finite values")
+            return cls(**kwargs)
+        except (ValueError, TypeError, IndexError) as err:
+            raise DataFileError(path, f"not valid hand assets ({err})", kind="hand assets") from err
 
 
 def _mirror_pose_dirs(posedirs: np.ndarray) -> np.ndarray:
@@ -194,6 +201,8 @@ class _SparseStub:
         """Dense array from ``data``, ``indices``, ``indptr`` and ``_shape`` (or ``shape``)."""
         s = self.state
         shape = tuple(int(n) for n in s.get("_shape", s.get("shape")))
+        if len(shape) != 2 or min(shape) < 0 or shape[0] * shape[1] > 10**8:
+            raise ValueError(f"a sparse matrix of shape {shape} (expected 2-D, < 1e8 entries)")
         data, indices, indptr = (np.asarray(s[k]) for k in ("data", "indices", "indptr"))
         out = np.zeros(shape, dtype=np.float64)
         major = shape[1] if self.kind == "csc" else shape[0]
@@ -210,49 +219,22 @@ class _CsrStub(_SparseStub):
     kind = "csr"
 
 
-def _multiarray() -> Any:
-    """numpy's ``multiarray`` module (``numpy._core`` in numpy 2, ``numpy.core`` before)."""
-    try:
-        from numpy._core import multiarray
-    except ImportError:  # numpy < 2
-        from numpy.core import multiarray
-    return multiarray
-
-
-class _MANOUnpickler(pickle.Unpickler):
-    """Resolves only numpy array reconstruction, chumpy and scipy-sparse stubs, and builtins."""
-
-    _ALLOWED_BUILTINS: ClassVar[set[str]] = {
-        "object",
-        "set",
-        "frozenset",
-        "list",
-        "dict",
-        "tuple",
-        "slice",
-    }
-
-    def find_class(self, module: str, name: str) -> Any:
-        if module in ("copyreg", "copy_reg") and name == "_reconstructor":
-            return copyreg._reconstructor
-        if module in ("builtins", "__builtin__") and name in self._ALLOWED_BUILTINS:
-            return getattr(__import__("builtins"), name)
-        if module == "_codecs" and name == "encode":
-            import codecs
-
-            return codecs.encode
-        if module in ("numpy.core.multiarray", "numpy._core.multiarray") and name in (
-            "_reconstruct",
-            "scalar",
-        ):
-            return getattr(_multiarray(), name)
-        if module == "numpy" and name in ("dtype", "ndarray"):
-            return getattr(np, name)
-        if module == "chumpy" or module.startswith("chumpy."):
-            return _ChumpyStub
-        if module.startswith("scipy.sparse") and name in ("csc_matrix", "csr_matrix"):
-            return _SparseStub if name == "csc_matrix" else _CsrStub
-        raise pickle.UnpicklingError(f"global '{module}.{name}' is not allowed in a MANO pickle")
+#: The official MANO pickles: numpy arrays and scalars, chumpy objects (read as their stored
+#: arrays), scipy's csc/csr matrices (densified), ``copyreg._reconstructor`` for those
+#: stand-ins, and container builtins (protocols 0-2 spell sets and objects through them).
+MANO_PICKLE = PickleFormat(
+    "MANO pickle",
+    ARRAYS
+    | SCALARS
+    | {("copyreg", "_reconstructor")}
+    | {("builtins", n) for n in ("object", "set", "frozenset", "list", "dict", "tuple", "slice")},
+    extra={
+        ("chumpy", "*"): _ChumpyStub,
+        ("scipy.sparse", "csc_matrix"): _SparseStub,
+        ("scipy.sparse", "csr_matrix"): _CsrStub,
+    },
+    description="numpy arrays, chumpy arrays and scipy sparse matrices",
+)
 
 
 _MANO_KEYS = ("v_template", "shapedirs", "posedirs", "J_regressor", "weights", "f", "kintree_table")
@@ -286,15 +268,20 @@ def from_mano_pickle(
     if side not in _SIDES:
         raise ValueError(f"side: expected 'right' or 'left', got {side!r}")
     try:
-        with path.open("rb") as fh:
-            data = _MANOUnpickler(fh, encoding="latin1").load()
-    except (pickle.UnpicklingError, EOFError, TypeError, ValueError, AttributeError) as err:
-        raise ValueError(f"{str(path)!r} is not a readable MANO pickle: {err}") from err
+        data = load_pickle(path, MANO_PICKLE)
+    except DataFileError as err:
+        if isinstance(err, FileNotFoundError):
+            raise
+        raise DataFileError(
+            path, f"not a readable MANO pickle: {err.problem}", kind="MANO pickle"
+        ) from err
     if not isinstance(data, dict):
-        raise ValueError(f"{str(path)!r} is not a MANO pickle: expected a dict, got {type(data)}")
+        raise DataFileError(
+            path, f"not a MANO pickle: expected a dict, got {type(data)}", kind="MANO pickle"
+        )
     missing = [k for k in (*_MANO_KEYS, "hands_components") if k not in data]
     if missing:
-        raise ValueError(f"{str(path)!r} is not a MANO pickle: missing keys {missing}")
+        raise DataFileError(path, f"not a MANO pickle: missing keys {missing}", kind="MANO pickle")
     try:
         arr = {k: _to_array(data[k]) for k in (*_MANO_KEYS, "hands_components")}
         hands_mean = _to_array(data.get("hands_mean", np.zeros(45)))
@@ -316,10 +303,12 @@ def from_mano_pickle(
             side=side,
             fingertip_ids=np.array(MANO_FINGERTIP_IDS[side], dtype=np.int64),
         )
-    except (TypeError, ValueError, KeyError, IndexError) as err:
-        raise ValueError(f"{str(path)!r} is not a valid MANO model: {err}") from err
+    except (TypeError, ValueError, KeyError, IndexError, AttributeError) as err:
+        raise DataFileError(path, f"not a valid MANO model: {err}", kind="MANO pickle") from err
     if assets.num_verts <= int(assets.fingertip_ids.max()):
-        raise ValueError(
-            f"{str(path)!r}: expected MANO's 778 vertices, got {assets.num_verts} (fingertips)"
+        raise DataFileError(
+            path,
+            f"expected MANO's 778 vertices, got {assets.num_verts} (fingertips)",
+            kind="MANO pickle",
         )
     return assets

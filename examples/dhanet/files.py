@@ -1,0 +1,374 @@
+"""Reading the example's files safely: one error type, one restricted unpickler, checked npz.
+
+Every reader of the example (data set loaders, the hand assets, checkpoints, logs) reports a
+bad file with :class:`DataFileError` (a ``ValueError``) naming the file, the sample when there
+is one, and what is wrong; a missing file is a :class:`MissingFileError`, which is both a
+``DataFileError`` and a ``FileNotFoundError``.
+
+Pickles never run code. :func:`load_pickle` reads the whole file, walks its opcodes with
+:mod:`pickletools` (so a truncated file or a declared length larger than the file is an error
+before anything is built, never a ``MemoryError``), then unpickles with an unpickler whose
+``find_class`` resolves only the globals of the file's :class:`PickleFormat` (numpy's array
+and scalar reconstruction for the data sets, plus chumpy / scipy-sparse stand-ins for MANO);
+any other global is refused before it is called, and the error names it.
+"""
+
+from __future__ import annotations
+
+import copyreg
+import io
+import pickle
+import pickletools
+import struct
+import zipfile
+import zlib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "ARRAY_PICKLE",
+    "MESH_PICKLE",
+    "META_PICKLE",
+    "DataFileError",
+    "MissingFileError",
+    "PickleFormat",
+    "load_npz",
+    "load_pickle",
+    "require_file",
+]
+
+
+class DataFileError(ValueError):
+    """A file the example reads is unreadable, truncated, of the wrong kind, or lacks a key.
+
+    ``path`` is the file, ``problem`` what is wrong, ``kind`` what the file is (``"meta
+    pickle"``, ``"checkpoint"``, ...), ``sample`` the sample index (or a tag) when a data set
+    read it: ``str(err)`` reads ``"sample 3: meta pickle /x/00000003.pkl: lacks the key ..."``.
+    A single argument is taken as the whole message (how worker processes re-raise errors).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        problem: str | None = None,
+        *,
+        kind: str = "file",
+        sample: Any = None,
+    ) -> None:
+        self.path = None if problem is None else Path(path)
+        self.problem, self.kind, self.sample = problem, kind, sample
+        if problem is None:
+            super().__init__(str(path))
+            return
+        prefix = "" if sample is None else f"sample {sample}: "
+        super().__init__(f"{prefix}{kind} {path}: {problem}")
+
+    def __reduce__(self) -> Any:
+        if self.path is None:
+            return (type(self), (str(self),))
+        return (_rebuild, (type(self), self.path, self.problem, self.kind, self.sample))
+
+
+def _rebuild(cls: type, path: Path, problem: str, kind: str, sample: Any) -> DataFileError:
+    err = DataFileError.__new__(cls)
+    DataFileError.__init__(err, path, problem, kind=kind, sample=sample)
+    return err
+
+
+class MissingFileError(DataFileError, FileNotFoundError):
+    """A file the example needs does not exist (a :class:`DataFileError` and a
+    ``FileNotFoundError``): ``"sample 1: missing image /x/00000001.jpg: no such file"``."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        problem: str | None = None,
+        *,
+        kind: str = "file",
+        sample: Any = None,
+    ) -> None:
+        DataFileError.__init__(
+            self, path, problem or "no such file", kind=f"missing {kind}", sample=sample
+        )
+
+
+def require_file(path: str | Path, kind: str = "file", sample: Any = None) -> Path:
+    """``path`` as a :class:`~pathlib.Path` if it is a file, else :class:`MissingFileError`."""
+    path = Path(path)
+    if not path.is_file():
+        raise MissingFileError(path, kind=kind, sample=sample)
+    return path
+
+
+# ---- pickles -----------------------------------------------------------------------------
+
+
+class _Refused(pickle.UnpicklingError):
+    def __init__(self, module: str, name: str) -> None:
+        super().__init__(f"{module}.{name}")
+        self.qualname = f"{module}.{name}"
+
+
+def _multiarray() -> Any:
+    try:
+        from numpy._core import multiarray
+    except ImportError:  # numpy < 2
+        from numpy.core import multiarray  # type: ignore[no-redef]
+    return multiarray
+
+
+class _ArrayClass:
+    """What ``numpy.ndarray`` resolves to: accepted only as the class argument of
+    ``_reconstruct`` (numpy's own pickles), never callable (``ndarray(shape)`` would allocate
+    whatever shape the file declares)."""
+
+
+def _nbytes(shape: Any, dtype: Any) -> int:
+    dims = tuple(int(n) for n in (shape if isinstance(shape, (tuple, list)) else (shape,)))
+    if any(n < 0 for n in dims):
+        raise ValueError(f"negative array dimension in {dims}")
+    return int(np.prod(dims, dtype=object)) * np.dtype(dtype).itemsize
+
+
+class _Budget:
+    """Array reconstruction limited to the file's own size (a numpy pickle holds its data)."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+
+    def reconstruct(self, cls: Any, shape: Any, dtype: Any) -> np.ndarray:
+        if cls is not _ArrayClass:
+            raise pickle.UnpicklingError(f"_reconstruct of {cls!r}: only numpy.ndarray is allowed")
+        if isinstance(dtype, (bytes, str)):
+            dtype = np.dtype(dtype if isinstance(dtype, str) else dtype.decode("latin1"))
+        if _nbytes(shape, dtype) > self.limit:
+            raise pickle.UnpicklingError(
+                f"an array of shape {tuple(shape)} declares more bytes than the file holds"
+            )
+        return _multiarray()._reconstruct(np.ndarray, shape, dtype)
+
+    def frombuffer(self, buf: Any, dtype: Any, shape: Any, order: str) -> np.ndarray:
+        return np.frombuffer(buf, dtype=np.dtype(dtype)).reshape(shape, order=order)
+
+
+def _encode(obj: Any, encoding: str = "utf-8") -> bytes:
+    """``_codecs.encode`` as Python 3 writes ``bytes`` into protocol-2 pickles (latin1 text)."""
+    if not isinstance(obj, str) or encoding.replace("-", "").lower() not in ("latin1", "utf8"):
+        raise pickle.UnpicklingError(f"_codecs.encode({type(obj).__name__}, {encoding!r})")
+    return obj.encode(encoding)
+
+
+#: Globals of numpy arrays and scalars in pickles of protocols 0-5, numpy 1.x and 2.x.
+_NUMPY_MODULES = {
+    "numpy.core.multiarray": "multiarray",
+    "numpy._core.multiarray": "multiarray",
+    "numpy.core.numeric": "numeric",
+    "numpy._core.numeric": "numeric",
+}
+ARRAYS = frozenset(
+    {("multiarray", "_reconstruct"), ("numpy", "ndarray"), ("numpy", "dtype")}
+    | {("numeric", "_frombuffer"), ("_codecs", "encode")}
+)
+SCALARS = frozenset({("multiarray", "scalar")})
+_BUILTINS = ("object", "set", "frozenset", "list", "dict", "tuple", "slice")
+
+
+@dataclass(frozen=True)
+class PickleFormat:
+    """A kind of pickle the example reads: its name (in errors) and the globals it may use.
+
+    ``allowed`` holds ``(module, name)`` pairs, numpy's modules under the aliases
+    ``multiarray`` / ``numeric`` (``numpy.core`` or ``numpy._core``); ``extra`` maps further
+    ``(module, name)`` pairs (module prefix ``'chumpy'`` matches its submodules) to the
+    stand-ins they resolve to.
+    """
+
+    name: str
+    allowed: frozenset[tuple[str, str]]
+    extra: Mapping[tuple[str, str], Any] | None = None
+    description: str = "numpy arrays"
+
+    def resolve(self, module: str, name: str, budget: _Budget) -> Any:
+        """The object the global ``module.name`` stands for, or :class:`_Refused`."""
+        alias = _NUMPY_MODULES.get(module, module)
+        alias = {"copy_reg": "copyreg", "__builtin__": "builtins"}.get(alias, alias)
+        for (mod, nm), obj in (self.extra or {}).items():
+            if (alias == mod or alias.startswith(mod + ".")) and nm in ("*", name):
+                return obj
+        if (alias, name) not in self.allowed:
+            raise _Refused(module, name)
+        if alias == "multiarray":
+            return budget.reconstruct if name == "_reconstruct" else _multiarray().scalar
+        if alias == "numeric":
+            return budget.frombuffer
+        if (alias, name) == ("numpy", "ndarray"):
+            return _ArrayClass
+        if (alias, name) == ("numpy", "dtype"):
+            return np.dtype
+        if (alias, name) == ("_codecs", "encode"):
+            return _encode
+        if alias == "builtins" and name in _BUILTINS:
+            return getattr(__import__("builtins"), name)
+        if (alias, name) == ("copyreg", "_reconstructor"):
+            return _reconstructor_for(self)
+        raise _Refused(module, name)  # pragma: no cover - allowed but not implemented
+
+
+def _reconstructor_for(fmt: PickleFormat) -> Callable[..., Any]:
+    stubs = tuple(v for v in (fmt.extra or {}).values() if isinstance(v, type))
+
+    def reconstructor(cls: Any, base: Any, state: Any) -> Any:
+        if cls not in stubs or base is not object:
+            raise pickle.UnpicklingError(f"copyreg._reconstructor({cls!r}, {base!r})")
+        return copyreg._reconstructor(cls, base, state)  # type: ignore[attr-defined]
+
+    return reconstructor
+
+
+#: A pickled numpy array (ObMan's ``surface_points.pkl``).
+ARRAY_PICKLE = PickleFormat("points pickle", ARRAYS)
+#: A dict of numpy arrays (obman_train's ShapeNet ``model_normalized.pkl``).
+MESH_PICKLE = PickleFormat("mesh pickle", ARRAYS | SCALARS, description="numpy arrays, scalars")
+#: A meta dict of numpy arrays, numpy scalars and Python values (ObMan, HO-3D).
+META_PICKLE = PickleFormat("meta pickle", ARRAYS | SCALARS, description="numpy arrays, scalars")
+
+
+class _Unpickler(pickle.Unpickler):
+    def __init__(self, data: bytes, fmt: PickleFormat) -> None:
+        super().__init__(io.BytesIO(data), encoding="latin1")
+        self.fmt = fmt
+        self.budget = _Budget(len(data))
+
+    def find_class(self, module: str, name: str) -> Any:
+        return self.fmt.resolve(module, name, self.budget)
+
+    def persistent_load(self, pid: Any) -> Any:
+        raise pickle.UnpicklingError(f"persistent id {pid!r}: not allowed")
+
+
+#: what reading a pickle can raise besides a refused global (all become DataFileError)
+_PICKLE_ERRORS = (
+    pickle.UnpicklingError,
+    EOFError,
+    ValueError,
+    TypeError,
+    AttributeError,
+    IndexError,
+    KeyError,
+    MemoryError,
+    OverflowError,
+    RecursionError,
+    struct.error,
+    UnicodeError,
+)
+
+
+def load_pickle(path: str | Path, fmt: PickleFormat = META_PICKLE, sample: Any = None) -> Any:
+    """Unpickle ``path`` (latin1, as Python-2 pickles need) allowing only ``fmt``'s globals.
+
+    Raises:
+        MissingFileError: no file at ``path``.
+        DataFileError: empty, truncated, a declared length beyond the file, an unknown opcode,
+            a global outside ``fmt`` (named; nothing of it is called), or any other failure
+            to rebuild the objects.
+    """
+    path = require_file(path, fmt.name, sample)
+    data = path.read_bytes()
+    if not data:
+        raise DataFileError(path, "empty file", kind=fmt.name, sample=sample)
+    try:
+        for _ in pickletools.genops(data):  # opcodes and declared lengths, builds nothing
+            pass
+    except (ValueError, struct.error, OverflowError, UnicodeError) as err:
+        raise DataFileError(
+            path, f"not a complete pickle ({err})", kind=fmt.name, sample=sample
+        ) from err
+    try:
+        return _Unpickler(data, fmt).load()
+    except _Refused as err:
+        raise DataFileError(
+            path,
+            f"refused global '{err.qualname}' (a {fmt.name} may only hold {fmt.description}); "
+            "nothing from the file was run",
+            kind=fmt.name,
+            sample=sample,
+        ) from None
+    except _PICKLE_ERRORS as err:
+        raise DataFileError(
+            path, f"cannot be unpickled ({type(err).__name__}: {err})", kind=fmt.name, sample=sample
+        ) from err
+
+
+# ---- npz ---------------------------------------------------------------------------------
+
+
+def _npy_header(f: Any) -> tuple[tuple[int, ...], bool, np.dtype]:
+    """``(shape, fortran_order, dtype)`` of the ``.npy`` stream ``f`` (header only)."""
+    fmt = np.lib.format
+    version = fmt.read_magic(f)
+    if version == (1, 0):
+        return fmt.read_array_header_1_0(f)
+    if version == (2, 0):
+        return fmt.read_array_header_2_0(f)
+    return fmt._read_array_header(f, version)  # 3.0: utf-8 header, no public reader
+
+
+def load_npz(
+    path: str | Path, keys: Sequence[str], kind: str = "npz file", sample: Any = None
+) -> dict[str, np.ndarray]:
+    """The arrays ``keys`` of a ``.npz`` (no pickled objects), each member's declared shape
+    checked against its stored size before it is read.
+
+    Raises:
+        MissingFileError: no file at ``path``.
+        DataFileError: not a zip archive, truncated, a member whose header declares more data
+            than it holds, a corrupt member, or one of ``keys`` missing.
+    """
+    path = require_file(path, kind, sample)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            members = {n.removesuffix(".npy"): zf.getinfo(n) for n in zf.namelist()}
+            missing = [k for k in keys if k not in members]
+            if missing:
+                raise DataFileError(
+                    path,
+                    f"lacks the arrays {missing} (has {sorted(members)})",
+                    kind=kind,
+                    sample=sample,
+                )
+            out = {}
+            for key in keys:
+                info = members[key]
+                with zf.open(info) as f:
+                    shape, fortran, dtype = _npy_header(f)
+                    header = f.tell()
+                    if dtype.hasobject:
+                        raise DataFileError(
+                            path, f"array {key!r} holds Python objects", kind=kind, sample=sample
+                        )
+                    if _nbytes(shape, dtype) != info.file_size - header:
+                        raise DataFileError(
+                            path,
+                            f"array {key!r} declares shape {shape} {dtype} "
+                            f"({_nbytes(shape, dtype)} bytes) but stores "
+                            f"{info.file_size - header} bytes",
+                            kind=kind,
+                            sample=sample,
+                        )
+                    data = f.read()
+                order = "F" if fortran else "C"
+                out[key] = np.frombuffer(data, dtype=dtype).reshape(shape, order=order).copy()
+            return out
+    except DataFileError:
+        raise
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, KeyError) as err:
+        raise DataFileError(
+            path,
+            f"not a readable npz archive ({type(err).__name__}: {err})",
+            kind=kind,
+            sample=sample,
+        ) from err
