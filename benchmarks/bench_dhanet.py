@@ -19,6 +19,7 @@ import pytest
 import torch
 
 from examples.dhanet.data import collate
+from examples.dhanet.data.tiny import TinyDataset
 from examples.dhanet.losses import dhanet_loss
 from examples.dhanet.models import DHANet, DHANetConfig
 from examples.dhanet.train import make_optimizer
@@ -32,12 +33,6 @@ STATS: dict[tuple[str, str], tuple[float, float]] = {}  # (min, median) seconds
 
 
 def _batch(size: dict[str, int]) -> dict[str, Any]:
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "examples"))
-    from test_train import TinyDataset
-
     ds = TinyDataset(size["batch"], image=size["image"])
     return collate([ds[i] for i in range(size["batch"])])
 

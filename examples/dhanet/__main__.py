@@ -18,6 +18,11 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("quick", "examples.dhanet.quick", "generate a small set, train baseline and DHANet, compare"),
     ("demo", "examples.dhanet.demo", "reconstruct one image to .obj meshes and a PNG"),
     ("ablation", "examples.dhanet.ablation", "five variants x seeds on the synthetic set"),
+    (
+        "convert-checkpoint",
+        "examples.dhanet.convert",
+        "rewrite a first-release checkpoint in the current (weights-only) format",
+    ),
 ]
 
 

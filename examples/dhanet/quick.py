@@ -36,7 +36,16 @@ from .losses import LossWeights
 from .metrics import chamfer_distance, mean_joint_error
 from .models import VARIANT_LABELS, DHANetConfig
 from .models.checkpoint import model_from_checkpoint
-from .train import DECAYS, CachedDataset, TrainConfig, build_dataset, fit, schedule
+from .train import (
+    DECAYS,
+    CachedDataset,
+    TrainConfig,
+    add_loss_arguments,
+    build_dataset,
+    fit,
+    loss_weights_from_args,
+    schedule,
+)
 
 #: wrist-rotation bound (degrees) of the quick set: an easier distribution than the default
 #: uniform rotations of ``generate-data``, so that a few minutes of CPU training can learn
@@ -248,6 +257,7 @@ def add_recipe_arguments(parser: argparse.ArgumentParser) -> None:
         help="wrist rotations of the generated set, degrees from rest (180 = uniform on SO(3) "
         "as generate-data's default; the quick set is an easier distribution)",
     )
+    add_loss_arguments(parser)
     parser.add_argument("--no-progress", action="store_true")
 
 
@@ -280,9 +290,10 @@ def cached_splits(data: Path, seed: int) -> dict[str, Dataset]:
 
 
 def recipe_loss_weights(args: argparse.Namespace) -> LossWeights:
-    """The paper's loss weights with the object terms at ``--object-loss-weight``."""
+    """The paper's loss terms and weights with the object terms at ``--object-loss-weight``,
+    then ``--fit-mano-params`` and ``--loss-weight`` (see :mod:`examples.dhanet.losses`)."""
     w = args.object_loss_weight
-    return LossWeights(obj_chamfer=w, obj_trans=w, obj_scale=w)
+    return loss_weights_from_args(args, LossWeights(obj_chamfer=w, obj_trans=w, obj_scale=w))
 
 
 def train_variant(
@@ -328,7 +339,12 @@ def recipe_text(args: argparse.Namespace, n_train: int, init: bool, refined: lis
     text = (
         f"{'baseline' if init else 'each variant'} {args.epochs} epochs over {n_train} train "
         f"frames at peak lr {args.lr:g} ({args.decay}, {args.warmup_steps} warm-up steps), "
-        f"object loss terms weighted {args.object_loss_weight:g}"
+        f"the paper's loss terms with the object terms weighted {args.object_loss_weight:g}"
+        + (
+            " and the synthetic-set fits of betas and pose"
+            if getattr(args, "fit_mano_params", False)
+            else ""
+        )
     )
     if init and refined:
         text += (

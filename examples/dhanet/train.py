@@ -12,25 +12,29 @@ parameters). Multi-process training: ``torchrun --nproc_per_node N -m examples.d
 
 Outputs under ``--out``: ``last.pt`` (atomic, every epoch and every ``--checkpoint-every``
 steps), ``best.pt`` (lowest validation loss), ``log.csv`` (one row per step), ``history.json``
-(per-epoch means and validation metrics). ``--resume`` restores the model, optimiser, stage,
-epoch, step within the epoch and every RNG, truncates the logs to that step, and continues
-the same loss curve.
+(per-epoch means and validation metrics), ``notes.txt`` (the loss terms and what the data
+set cannot provide). ``--resume`` restores the model, the optimiser state of the stage it
+belongs to (a checkpoint written at a stage boundary starts the next stage with a fresh
+optimiser, as an uninterrupted run does), the position, the running epoch means and every
+RNG, cuts the logs back to that step, and continues the same loss curve bit for bit.
+
+Units: :func:`fit` is the stage loop; :class:`Trainer` holds a run's model and logs, with
+:meth:`Trainer.train_one_epoch`, :meth:`Trainer.train_step`, :meth:`Trainer.end_epoch`
+(validation, records) and :meth:`Trainer.save` (checkpoint); :class:`~examples.dhanet.
+train_state.TrainState` is the position and :class:`~examples.dhanet.train_log.RunLogger`
+the logs.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import math
 import os
-import random
 from collections.abc import Iterator, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 import torch.distributed as dist
 import torch.nn.functional as F
@@ -39,10 +43,13 @@ from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler
 
 import hypergeo
 
-from .losses import LossWeights, dhanet_loss
+from .files import DataFileError
+from .losses import LossWeights, describe_terms, dhanet_loss, target_coverage, term_names
 from .metrics import chamfer_distance, mean_joint_error
 from .models import VARIANTS, DHANet, DHANetConfig, load_pretrained
 from .models.checkpoint import load_checkpoint, save_checkpoint
+from .train_log import RunLogger
+from .train_state import TrainState, rng_state, seed_everything, set_rng_state
 
 DATASETS = ("synthetic", "obman", "ho3d", "fhb")
 #: running losses shown on the progress bar (all terms go to log.csv)
@@ -228,10 +235,19 @@ def build_dataset(
     augment: bool = False,
     max_samples: int | None = None,
     seed: int = 0,
+    *,
+    shapenet_root: str | Path | None = None,
+    ycb_root: str | Path | None = None,
+    mano: str | Path | None = None,
+    crop: str = "full",
 ) -> Dataset:
     """The data set ``name`` (one of :data:`DATASETS`) at ``root`` for ``split``; with
     ``augment`` the loaders' default training augmentations (per-sample seeds from
-    ``(seed, index)``, so resumed runs see the same augmented frames)."""
+    ``(seed, index, epoch)`` once :func:`set_data_epoch` is called, so resumed runs see the
+    same augmented frames). ``shapenet_root`` (ObMan's objects), ``crop`` (ObMan and the
+    synthetic set: ``'full'`` or obman_train's ``'hand'`` crop), ``ycb_root`` (HO-3D's
+    objects) and ``mano`` (an official MANO pickle, for HO-3D's hand vertices) are passed to
+    the loaders that use them; giving one to another data set is an error."""
     from . import data
 
     classes = {
@@ -242,8 +258,46 @@ def build_dataset(
     }
     if name not in classes:
         raise ValueError(f"dataset: expected one of {DATASETS}, got {name!r}")
-    aug = data.AugmentConfig() if augment else None
-    return classes[name](root, split, augment=aug, max_samples=max_samples, seed=seed)
+    kwargs: dict[str, Any] = {
+        "augment": data.AugmentConfig() if augment else None,
+        "max_samples": max_samples,
+        "seed": seed,
+    }
+    given = {"shapenet_root": shapenet_root, "ycb_root": ycb_root, "crop": crop != "full"}
+    uses = {"obman": {"shapenet_root", "crop"}, "synthetic": {"crop"}, "ho3d": {"ycb_root"}}
+    wrong = [k for k, v in given.items() if v and k not in uses.get(name, set())]
+    if wrong:
+        raise ValueError(f"{wrong[0]}: not used by the {name!r} data set")
+    if name in ("obman", "synthetic"):
+        kwargs["crop"] = crop
+    if shapenet_root is not None:
+        kwargs["shapenet_root"] = shapenet_root
+    if name == "ho3d":
+        kwargs["ycb_root"] = ycb_root
+        if mano is not None:
+            from .hand import from_mano_pickle
+
+            kwargs["hand_assets"] = from_mano_pickle(mano)
+    return classes[name](root, split, **kwargs)
+
+
+def add_data_arguments(parser: argparse.ArgumentParser) -> None:
+    """Data set flags shared by ``train`` and ``evaluate``."""
+    parser.add_argument("--data", required=True, help="data set root")
+    parser.add_argument("--dataset", choices=DATASETS, default="synthetic")
+    parser.add_argument(
+        "--shapenet-root", default=None, help="ShapeNetCore.v2 root of ObMan's objects (obman)"
+    )
+    parser.add_argument(
+        "--ycb-root", default=None, help="folder with models/<objName>/textured_simple.obj (ho3d)"
+    )
+    parser.add_argument(
+        "--crop",
+        choices=("full", "hand"),
+        default="full",
+        help="obman/synthetic: the full frame, or obman_train's crop around the hand "
+        "(2.2 x the 2-D joints' extent)",
+    )
 
 
 class CachedDataset(Dataset):
@@ -303,35 +357,21 @@ def prepare_image(image: Tensor, size: int) -> Tensor:
     )
 
 
-# ---- state -------------------------------------------------------------------------------------
+def set_data_epoch(dataset: Dataset, epoch: int) -> None:
+    """Call ``set_epoch(epoch)`` on ``dataset`` (or the data set it wraps: ``Subset``,
+    :class:`CachedDataset`) when it has one, so that augmentations depend on ``(seed, index,
+    epoch)`` only and a resumed epoch, with or without worker processes, sees the same
+    frames."""
+    seen = set()
+    while dataset is not None and id(dataset) not in seen:
+        seen.add(id(dataset))
+        if hasattr(dataset, "set_epoch"):
+            dataset.set_epoch(epoch)  # type: ignore[attr-defined]
+            return
+        dataset = getattr(dataset, "dataset", None) or getattr(dataset, "base", None)
 
 
-def rng_state() -> dict[str, Any]:
-    """Every RNG the run touches (python, numpy, torch CPU and CUDA)."""
-    state = {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),
-        "torch": torch.get_rng_state(),
-    }
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def set_rng_state(state: dict[str, Any]) -> None:
-    """Restore :func:`rng_state`."""
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def seed_everything(seed: int) -> None:
-    """Seed python, numpy and torch."""
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
+# ---- model and optimiser -----------------------------------------------------------------------
 
 
 def make_optimizer(model: nn.Module, lr: float) -> torch.optim.Optimizer:
@@ -341,47 +381,26 @@ def make_optimizer(model: nn.Module, lr: float) -> torch.optim.Optimizer:
     return hypergeo.optim.RiemannianAdam(params, lr=lr)
 
 
-class Logger:
-    """Rank-0 CSV (per step) and JSON (per epoch) logs, truncated to a step on resume."""
+def build_model(cfg: TrainConfig, device: torch.device) -> DHANet:
+    """The model of ``cfg`` with optional ImageNet encoders and initial weights: a DHANet
+    checkpoint (e.g. a trained baseline, as the paper initialises DHANet; only keys of the
+    same name and shape are taken) or obman_train's released ``checkpoint.pth.tar`` (mapped by
+    name, see :mod:`examples.dhanet.models.obman_train`)."""
+    model = DHANet(DHANetConfig(**cfg.model))
+    if cfg.pretrained:
+        for enc in (model.hand_encoder, model.obj_encoder):
+            load_pretrained(enc.backbone, cfg.pretrained)
+    if cfg.init_from:
+        from .models.obman_train import is_obman_train_checkpoint, load_obman_train
 
-    def __init__(self, out: Path, resume_step: int | None, history: list[dict[str, Any]]):
-        self.csv_path, self.json_path = out / "log.csv", out / "history.json"
-        self.history = history
-        self.fields: list[str] | None = None
-        rows: list[dict[str, str]] = []
-        if resume_step is not None and self.csv_path.is_file():
-            with self.csv_path.open(newline="") as f:
-                reader = csv.DictReader(f)
-                self.fields = list(reader.fieldnames or [])
-                rows = [r for r in reader if int(r["step"]) <= resume_step]
-        if self.fields is not None:
-            with self.csv_path.open("w", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=self.fields)
-                w.writeheader()
-                w.writerows(rows)
-        elif self.csv_path.exists():
-            self.csv_path.unlink()
-
-    def step(self, row: dict[str, Any]) -> None:
-        """Append one row (the header is fixed by the first row)."""
-        new = self.fields is None
-        if new:
-            self.fields = list(row)
-        with self.csv_path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=self.fields, extrasaction="ignore")
-            if new:
-                w.writeheader()
-            w.writerow(row)
-
-    def epoch(self, record: dict[str, Any]) -> None:
-        """Append one epoch record and rewrite ``history.json`` atomically."""
-        self.history.append(record)
-        tmp = self.json_path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(self.history, indent=1))
-        os.replace(tmp, self.json_path)
-
-
-# ---- the loop ----------------------------------------------------------------------------------
+        if is_obman_train_checkpoint(cfg.init_from):
+            load_obman_train(model, cfg.init_from)
+        else:
+            src = load_checkpoint(cfg.init_from)["model"]
+            own = model.state_dict()
+            take = {k: v for k, v in src.items() if k in own and own[k].shape == v.shape}
+            model.load_state_dict(take, strict=False)
+    return model.to(device)
 
 
 @torch.no_grad()
@@ -393,7 +412,7 @@ def validate(
     model.eval()
     sums = {"loss": 0.0, "hand_error_mm": 0.0, "obj_chamfer_mm2": 0.0}
     n = 0
-    weights = LossWeights(**cfg.loss_weights)
+    weights = LossWeights.from_dict(cfg.loss_weights)
     for batch in loader:
         batch = to_device(batch, device)
         out = model(prepare_image(batch["image"], cfg.image_size))
@@ -415,19 +434,297 @@ def validate(
     return {k: float(v) / total for k, v in zip(sums, t[:-1].tolist(), strict=True)}
 
 
-def build_model(cfg: TrainConfig, device: torch.device) -> DHANet:
-    """The model of ``cfg`` with optional ImageNet encoders and initial weights (e.g. a
-    trained baseline, as the paper initialises DHANet; only matching keys are taken)."""
-    model = DHANet(DHANetConfig(**cfg.model))
-    if cfg.pretrained:
-        for enc in (model.hand_encoder, model.obj_encoder):
-            load_pretrained(enc.backbone, cfg.pretrained)
-    if cfg.init_from:
-        src = load_checkpoint(cfg.init_from)["model"]
-        own = model.state_dict()
-        take = {k: v for k, v in src.items() if k in own and own[k].shape == v.shape}
-        model.load_state_dict(take, strict=False)
-    return model.to(device)
+# ---- the run -----------------------------------------------------------------------------------
+
+
+class Trainer:
+    """One training run: the model, its logs and data, and the units of the loop.
+
+    Every rank builds one; rank 0 writes logs and checkpoints. :meth:`restore` reads
+    ``cfg.out/last.pt``; :func:`fit` drives the stages.
+    """
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        train_set: Dataset,
+        val_set: Dataset | None,
+        device: torch.device,
+    ) -> None:
+        self.cfg, self.train_set, self.val_set, self.device = cfg, train_set, val_set, device
+        self.out = Path(cfg.out)
+        self.rank, self.world = _rank(), _world()
+        self.stages = [Stage(**s) for s in cfg.stages]
+        self.weights = LossWeights.from_dict(cfg.loss_weights)
+        self.per_rank = max(1, cfg.batch_size // self.world)
+        if self.rank == 0:
+            self.out.mkdir(parents=True, exist_ok=True)
+        seed_everything(cfg.seed + self.rank)
+        self.model = build_model(cfg, device)
+        self.state = TrainState()
+        self.saved_optimizer: dict[str, Any] | None = None  # {"stage": i, "state": ...}
+        self.logger: RunLogger | None = None
+
+    # -- checkpoint ------------------------------------------------------------------------
+
+    def restore(self) -> None:
+        """Continue from ``out/last.pt``: weights, position, history, running means, best
+        score and every RNG (the optimiser state is loaded by :meth:`stage_optimizer` for
+        the stage it belongs to)."""
+        path = self.out / "last.pt"
+        ckpt = load_checkpoint(path, map_location="cpu")
+        model_cfg = DHANetConfig(**ckpt["model_config"]).as_dict()
+        same_stages = stage_dicts(ckpt["train"]["stages"]) == stage_dicts(self.stages)
+        if model_cfg != DHANetConfig(**self.cfg.model).as_dict() or not same_stages:
+            raise ValueError(
+                f"resume: {path} was written for model {ckpt['model_config']} and "
+                f"stages {ckpt['train']['stages']}, not {self.cfg.model} / {self.cfg.stages}"
+            )
+        saved_weights = LossWeights.from_dict(ckpt["train"].get("loss_weights", {}))
+        if saved_weights != self.weights:
+            raise ValueError(
+                f"resume: {path} was trained with the loss weights {saved_weights.as_dict()}, "
+                f"not {self.weights.as_dict()}"
+            )
+        try:
+            self.model.load_state_dict(ckpt["model"])
+            self.state = TrainState.from_checkpoint(ckpt)
+        except (RuntimeError, KeyError, TypeError, ValueError) as exc:
+            raise DataFileError(path, f"cannot resume from it ({exc})", kind="checkpoint") from exc
+        opt = ckpt.get("optimizer")
+        self.saved_optimizer = opt if isinstance(opt, dict) and "stage" in opt else None
+        rngs = ckpt["rng"]
+        set_rng_state(rngs[self.rank] if self.rank < len(rngs) else rngs[0])
+
+    def save(self, opt: torch.optim.Optimizer, stage_index: int, best_too: bool = False) -> None:
+        """Write ``last.pt`` (and first ``best.pt`` with ``best_too``): weights, the
+        optimiser state tagged with the stage it belongs to, the :class:`TrainState`, one RNG
+        state per rank and the configuration; tensors and plain values only."""
+        rngs: list[Any] = [rng_state()]
+        if _dist_on():
+            rngs = [None] * self.world
+            dist.all_gather_object(rngs, rng_state())
+        if self.rank != 0:
+            return
+        state = {
+            "model_config": self.cfg.model,
+            "model": self.model.state_dict(),
+            "optimizer": {"stage": stage_index, "state": opt.state_dict()},
+            **self.state.as_dict(),
+            "rng": rngs,
+            "train": asdict(self.cfg),
+        }
+        if best_too:  # best first: a crash in between leaves last.pt one epoch behind
+            save_checkpoint(self.out / "best.pt", state)
+        save_checkpoint(self.out / "last.pt", state)
+
+    # -- stages ----------------------------------------------------------------------------
+
+    def stage_optimizer(self, stage_index: int) -> torch.optim.Optimizer:
+        """A fresh optimiser for the stage; when resuming inside this stage, with the saved
+        state (a checkpoint written at the stage's start holds the previous stage's state,
+        which is not used)."""
+        stage = self.stages[stage_index]
+        self.model.set_stage(stage.branch)
+        opt = make_optimizer(self.model, stage.lr)
+        saved, self.saved_optimizer = self.saved_optimizer, None
+        if saved is not None and int(saved["stage"]) == stage_index:
+            opt.load_state_dict(saved["state"])
+        return opt
+
+    def open_logs_note(self) -> None:
+        """Prepare the note on the loss terms (rank 0): which terms the stages use and which
+        the training data cannot provide, from its first sample (read with every RNG state
+        put back afterwards, so the run is the same with or without this note)."""
+        self._notes: list[str] = []
+        if self.rank != 0 or len(self.train_set) == 0:  # type: ignore[arg-type]
+            return
+        refined = VARIANTS[self.cfg.model["variant"]][0]
+        saved = rng_state()
+        try:
+            sample = self.train_set[0]
+        finally:
+            set_rng_state(saved)
+        for terms in dict.fromkeys(s.loss_terms for s in self.stages):
+            self._notes.append(
+                f"stages with terms={terms!r}: "
+                + describe_terms(self.weights, refined, terms, sample)
+            )
+
+    def open_logs(self, resumed: bool) -> None:
+        """Rank 0's :class:`RunLogger` (cut back to the checkpoint's step on resume), with
+        the notes of :meth:`open_logs_note`."""
+        if self.rank != 0:
+            return
+        refined = VARIANTS[self.cfg.model["variant"]][0]
+        names = term_names(self.weights, refined)
+        columns = ["step", "stage", "epoch", "lr", "loss", *names]
+        self.logger = RunLogger(
+            self.out, columns, self.state.global_step if resumed else None, self.state.history
+        )
+        for note in getattr(self, "_notes", []):
+            self.logger.note(note)
+
+    # -- epochs and steps ------------------------------------------------------------------
+
+    def epoch_loader(self, stage_index: int) -> tuple[DataLoader, int]:
+        """The loader of the current epoch, from the current step on, and its step count."""
+        pos = self.state
+        sampler = DistributedSampler(
+            self.train_set,
+            num_replicas=self.world,
+            rank=self.rank,
+            shuffle=True,
+            seed=self.cfg.seed,
+            drop_last=True,
+        )
+        epoch_key = stage_index * 100_000 + pos.epoch
+        sampler.set_epoch(epoch_key)
+        set_data_epoch(self.train_set, epoch_key)
+        gen = torch.Generator().manual_seed(
+            hash((self.cfg.seed, stage_index, pos.epoch, self.rank)) % 2**62
+        )
+        loader = DataLoader(
+            self.train_set,
+            batch_size=self.per_rank,
+            sampler=SkipSampler(sampler, pos.step_in_epoch * self.per_rank),
+            num_workers=self.cfg.workers,
+            collate_fn=collate_fn,
+            drop_last=True,
+            generator=gen,
+            persistent_workers=False,
+        )
+        return loader, len(sampler) // self.per_rank
+
+    def train_step(
+        self,
+        net: nn.Module,
+        opt: torch.optim.Optimizer,
+        batch: dict[str, Any],
+        terms: str,
+        lr: float,
+    ) -> dict[str, float]:
+        """One optimisation step on ``batch`` at rate ``lr``; returns the loss, its terms and
+        the fractions of samples without each term's target (means over ranks)."""
+        for group in opt.param_groups:
+            group["lr"] = lr
+        batch = to_device(batch, self.device)
+        result = net(prepare_image(batch["image"], self.cfg.image_size))
+        loss, parts = dhanet_loss(result, batch, self.weights, terms)
+        if not torch.isfinite(loss):
+            raise FloatingPointError(
+                f"loss is {float(loss)} at step {self.state.global_step}: {parts}"
+            )
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if self.cfg.grad_clip > 0:
+            nn.utils.clip_grad_norm_(self.model.parameters(), self.cfg.grad_clip)
+        opt.step()
+        vals = {
+            "loss": float(loss.detach()),
+            **{k: float(v.detach()) for k, v in parts.items()},
+            **target_coverage(batch, list(parts)),
+        }
+        return _all_mean(vals, self.device)
+
+    def train_one_epoch(
+        self, net: nn.Module, opt: torch.optim.Optimizer, stage_index: int
+    ) -> tuple[bool, int]:
+        """Train the current epoch from the current step; return ``(finished, steps)``:
+        ``finished`` is False when ``max_steps`` stopped it before its last step."""
+        stage, pos = self.stages[stage_index], self.state
+        loader, steps_total = self.epoch_loader(stage_index)
+        stage_steps = steps_total * stage.epochs
+        bar = None
+        if self.rank == 0 and self.cfg.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=steps_total,
+                initial=pos.step_in_epoch,
+                dynamic_ncols=True,
+                desc=f"stage {stage_index + 1}/{len(self.stages)} ({stage.branch}) "
+                f"epoch {pos.epoch + 1}/{stage.epochs}",
+            )
+        net.train()
+        finished = True
+        for batch in loader:
+            lr = stage.lr_at(pos.epoch * steps_total + pos.step_in_epoch, stage_steps)
+            vals = self.train_step(net, opt, batch, stage.loss_terms, lr)
+            pos.add_step(vals)
+            if self.logger is not None:
+                self.logger.step(
+                    {
+                        "step": pos.global_step,
+                        "stage": stage_index,
+                        "epoch": pos.epoch,
+                        "lr": lr,
+                        **vals,
+                    }
+                )
+            if bar is not None:
+                bar.update(1)
+                shown = [k for k in SHOWN if k in pos.running]
+                bar.set_postfix({k: f"{pos.running[k]:.4g}" for k in shown})
+            if self.cfg.checkpoint_every and pos.global_step % self.cfg.checkpoint_every == 0:
+                self.save(opt, stage_index)
+            if self.cfg.max_steps and pos.global_step >= self.cfg.max_steps:
+                finished = pos.step_in_epoch >= steps_total
+                break
+        if bar is not None:
+            bar.close()
+        sync_buffers(self.model)
+        return finished, steps_total
+
+    def end_epoch(self, opt: torch.optim.Optimizer, stage_index: int) -> None:
+        """Validate, append the epoch record, move to the next epoch (or stage) and save;
+        ``best.pt`` tracks the lowest validation loss of the last stage (earlier stages
+        optimise other terms) or, without validation, its last epoch."""
+        stage, pos = self.stages[stage_index], self.state
+        record: dict[str, Any] = {
+            "stage": stage_index,
+            "branch": stage.branch,
+            "epoch": pos.epoch,
+            "global_step": pos.global_step,
+            "train": dict(pos.running),
+        }
+        if self.val_set is not None and len(self.val_set) > 0:  # type: ignore[arg-type]
+            vsampler = DistributedSampler(
+                self.val_set, num_replicas=self.world, rank=self.rank, shuffle=False
+            )
+            vloader = DataLoader(
+                self.val_set,
+                batch_size=self.per_rank,
+                sampler=vsampler,
+                num_workers=self.cfg.workers,
+                collate_fn=collate_fn,
+            )
+            record["val"] = validate(self.model, vloader, self.cfg, self.device, stage.loss_terms)
+            if self.rank == 0:
+                print(
+                    f"[val] stage {stage_index + 1} epoch {pos.epoch + 1}: "
+                    + ", ".join(f"{k} {v:.4g}" for k, v in record["val"].items()),
+                    flush=True,
+                )
+        if self.logger is not None:
+            self.logger.epoch(record)
+        else:
+            pos.history.append(record)
+        improved = False
+        if stage_index == len(self.stages) - 1:
+            score = record.get("val", {}).get("loss")
+            improved = score is None or score < pos.best
+            pos.best = min(pos.best, score) if score is not None else pos.best
+        pos.end_epoch(stage.epochs)
+        self.save(opt, stage_index, best_too=improved)
+
+    def net(self) -> nn.Module:
+        """The model, wrapped in DDP when there are several ranks."""
+        if self.world == 1:
+            return self.model
+        return nn.parallel.DistributedDataParallel(
+            self.model, device_ids=[self.device.index] if self.device.type == "cuda" else None
+        )
 
 
 def fit(
@@ -437,217 +734,42 @@ def fit(
     resume: bool = False,
     device: torch.device | None = None,
 ) -> dict[str, Any]:
-    """Train per ``cfg``; return ``history``, ``global_step``, ``position`` and ``model``.
+    """Train per ``cfg``: the stage loop over :class:`Trainer`'s units; return
+    ``history``, ``global_step``, ``position`` and ``model``.
 
     Every rank calls this; rank 0 writes logs and checkpoints. With ``resume`` the run
-    continues from ``cfg.out/last.pt``.
+    continues from ``cfg.out/last.pt``, wherever it was written (mid-epoch, at an epoch end,
+    at a stage boundary), exactly as the uninterrupted run.
     """
-    device = device or torch.device("cpu")
-    out = Path(cfg.out)
-    rank, world = _rank(), _world()
-    stages = [Stage(**s) for s in cfg.stages]
-    if rank == 0:
-        out.mkdir(parents=True, exist_ok=True)
-    seed_everything(cfg.seed + rank)
-    model = build_model(cfg, device)
-    pos = {"stage": 0, "epoch": 0, "step_in_epoch": 0, "global_step": 0}
-    history: list[dict[str, Any]] = []
-    ckpt: dict[str, Any] | None = None
-    best = math.inf
+    trainer = Trainer(cfg, train_set, val_set, device or torch.device("cpu"))
+    trainer.open_logs_note()  # before restore: reading a sample must not move the RNGs
     if resume:
-        ckpt = load_checkpoint(out / "last.pt", map_location="cpu")
-        same_stages = stage_dicts(ckpt["train"]["stages"]) == stage_dicts(stages)
-        if ckpt["model_config"] != cfg.model or not same_stages:
-            raise ValueError(
-                f"resume: {out / 'last.pt'} was written for model {ckpt['model_config']} and "
-                f"stages {ckpt['train']['stages']}, not {cfg.model} / {cfg.stages}"
-            )
-        model.load_state_dict(ckpt["model"])
-        pos = dict(ckpt["position"])
-        history = list(ckpt["history"])
-        best = float(ckpt.get("best", math.inf))
-    logger = Logger(out, pos["global_step"] if resume else None, history) if rank == 0 else None
-    weights = LossWeights(**cfg.loss_weights)
-    per_rank = max(1, cfg.batch_size // world)
+        trainer.restore()
+    trainer.open_logs(resume)
+    state, stages = trainer.state, trainer.stages
     stopped = False
-    while pos["stage"] < len(stages) and not stopped:
-        stage_index = pos["stage"]
-        stage = stages[stage_index]
-        model.set_stage(stage.branch)
-        opt = make_optimizer(model, stage.lr)
-        if ckpt is not None:
-            opt.load_state_dict(ckpt["optimizer"])
-            set_rng_state(ckpt["rng"][rank] if rank < len(ckpt["rng"]) else ckpt["rng"][0])
-            ckpt = None
-        net: nn.Module = model
-        if world > 1:
-            net = nn.parallel.DistributedDataParallel(
-                model, device_ids=[device.index] if device.type == "cuda" else None
-            )
-        while pos["stage"] == stage_index and pos["epoch"] < stage.epochs and not stopped:
-            sampler = DistributedSampler(
-                train_set,
-                num_replicas=world,
-                rank=rank,
-                shuffle=True,
-                seed=cfg.seed,
-                drop_last=True,
-            )
-            sampler.set_epoch(pos["stage"] * 100_000 + pos["epoch"])
-            skip = pos["step_in_epoch"] * per_rank
-            gen = torch.Generator().manual_seed(
-                hash((cfg.seed, pos["stage"], pos["epoch"], rank)) % 2**62
-            )
-            loader = DataLoader(
-                train_set,
-                batch_size=per_rank,
-                sampler=SkipSampler(sampler, skip),
-                num_workers=cfg.workers,
-                collate_fn=collate_fn,
-                drop_last=True,
-                generator=gen,
-                persistent_workers=False,
-            )
-            steps_total = len(sampler) // per_rank
-            stage_steps = steps_total * stage.epochs
-            bar = None
-            if rank == 0 and cfg.progress:
-                from tqdm import tqdm
-
-                bar = tqdm(
-                    total=steps_total,
-                    initial=pos["step_in_epoch"],
-                    dynamic_ncols=True,
-                    desc=f"stage {pos['stage'] + 1}/{len(stages)} ({stage.branch}) "
-                    f"epoch {pos['epoch'] + 1}/{stage.epochs}",
-                )
-            running: dict[str, float] = {}
-            net.train()
-            for count, batch in enumerate(loader, start=1):
-                lr_now = stage.lr_at(pos["epoch"] * steps_total + pos["step_in_epoch"], stage_steps)
-                for group in opt.param_groups:
-                    group["lr"] = lr_now
-                batch = to_device(batch, device)
-                result = net(prepare_image(batch["image"], cfg.image_size))
-                loss, parts = dhanet_loss(result, batch, weights, stage.loss_terms)
-                if not torch.isfinite(loss):
-                    raise FloatingPointError(
-                        f"loss is {float(loss)} at step {pos['global_step']}: {parts}"
-                    )
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                if cfg.grad_clip > 0:
-                    nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-                opt.step()
-                pos["step_in_epoch"] += 1
-                pos["global_step"] += 1
-                vals = {
-                    "loss": float(loss.detach()),
-                    **{k: float(v.detach()) for k, v in parts.items()},
-                }
-                vals = _all_mean(vals, device)
-                for k, v in vals.items():
-                    running[k] = running.get(k, 0.0) + (v - running.get(k, 0.0)) / count
-                if logger is not None:
-                    logger.step(
-                        {
-                            "step": pos["global_step"],
-                            "stage": pos["stage"],
-                            "epoch": pos["epoch"],
-                            "lr": lr_now,
-                            **vals,
-                        }
-                    )
-                if bar is not None:
-                    bar.update(1)
-                    shown = [k for k in SHOWN if k in running]
-                    bar.set_postfix({k: f"{running[k]:.4g}" for k in shown})
-                if cfg.checkpoint_every and pos["global_step"] % cfg.checkpoint_every == 0:
-                    _save(out, cfg, model, opt, pos, history, best)
-                if cfg.max_steps and pos["global_step"] >= cfg.max_steps:
-                    stopped = True
-                    break
-            if bar is not None:
-                bar.close()
-            sync_buffers(model)
-            if stopped and pos["step_in_epoch"] < steps_total:
-                _save(out, cfg, model, opt, pos, history, best)
+    while state.stage < len(stages) and not stopped:
+        stage_index = state.stage
+        if stages[stage_index].epochs == 0:  # a 0-epoch stage
+            state.stage, state.epoch = stage_index + 1, 0
+            continue
+        opt = trainer.stage_optimizer(stage_index)
+        net = trainer.net()
+        while state.stage == stage_index and not stopped:
+            finished, _ = trainer.train_one_epoch(net, opt, stage_index)
+            stopped = bool(cfg.max_steps and state.global_step >= cfg.max_steps)
+            if not finished:
+                trainer.save(opt, stage_index)
                 break
-            record: dict[str, Any] = {
-                "stage": pos["stage"],
-                "branch": stage.branch,
-                "epoch": pos["epoch"],
-                "global_step": pos["global_step"],
-                "train": running,
-            }
-            if val_set is not None and len(val_set) > 0:
-                vsampler = DistributedSampler(val_set, num_replicas=world, rank=rank, shuffle=False)
-                vloader = DataLoader(
-                    val_set,
-                    batch_size=per_rank,
-                    sampler=vsampler,
-                    num_workers=cfg.workers,
-                    collate_fn=collate_fn,
-                )
-                record["val"] = validate(model, vloader, cfg, device, stage.loss_terms)
-                if rank == 0:
-                    print(
-                        f"[val] stage {pos['stage'] + 1} epoch {pos['epoch'] + 1}: "
-                        + ", ".join(f"{k} {v:.4g}" for k, v in record["val"].items()),
-                        flush=True,
-                    )
-            pos["epoch"] += 1
-            pos["step_in_epoch"] = 0
-            if logger is not None:
-                logger.epoch(record)
-            # best.pt: lowest validation loss of the last stage (earlier stages optimise
-            # other terms, so their losses are not comparable); the last epoch without val
-            improved = False
-            if pos["stage"] == len(stages) - 1:
-                score = record.get("val", {}).get("loss")
-                improved = score is None or score < best
-                best = min(best, score) if score is not None else best
-            if pos["epoch"] >= stage.epochs:
-                pos["stage"] += 1
-                pos["epoch"] = 0
-            _save(out, cfg, model, opt, pos, history, best, best_too=improved)
-        if pos["stage"] == stage_index and pos["epoch"] >= stage.epochs:  # a 0-epoch stage
-            pos["stage"] += 1
-            pos["epoch"] = 0
-    if world > 1:
-        dist.barrier()
-    return {"history": history, "global_step": pos["global_step"], "position": pos, "model": model}
-
-
-def _save(
-    out: Path,
-    cfg: TrainConfig,
-    model: DHANet,
-    opt: torch.optim.Optimizer,
-    pos: dict[str, int],
-    history: list[dict[str, Any]],
-    best: float,
-    best_too: bool = False,
-) -> None:
-    rngs = [rng_state()]
+            trainer.end_epoch(opt, stage_index)
     if _dist_on():
-        rngs = [None] * _world()
-        dist.all_gather_object(rngs, rng_state())
-    if _rank() != 0:
-        return
-    state = {
-        "model_config": cfg.model,
-        "model": model.state_dict(),
-        "optimizer": opt.state_dict(),
-        "position": dict(pos),
-        "rng": rngs,
-        "history": list(history),
-        "best": best,
-        "train": asdict(cfg),
+        dist.barrier()
+    return {
+        "history": state.history,
+        "global_step": state.global_step,
+        "position": state.position(),
+        "model": trainer.model,
     }
-    save_checkpoint(out / "last.pt", state)
-    if best_too:
-        save_checkpoint(out / "best.pt", state)
 
 
 # ---- command line ------------------------------------------------------------------------------
@@ -684,14 +806,53 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--mano",
         default=None,
-        help="official MANO_RIGHT.pkl for the hand layer (default: bundled hand)",
+        help="official MANO_RIGHT.pkl for the hand layer (default: bundled hand); also "
+        "gives HO-3D its ground-truth hand vertices",
     )
+    parser.add_argument(
+        "--atlas-linear",
+        action="store_true",
+        help="AtlasNet output 200 * conv (obman_train's, unbounded) instead of 200 * tanh(conv)",
+    )
+
+
+def add_loss_arguments(parser: argparse.ArgumentParser) -> None:
+    """Loss flags shared by ``train`` and ``quick``."""
+    parser.add_argument(
+        "--fit-mano-params",
+        action="store_true",
+        help="synthetic-set additions: also fit the ground-truth betas and pose "
+        "(hand_betas_fit, hand_pose_fit at 0.167); not in the paper",
+    )
+    parser.add_argument(
+        "--loss-weight",
+        action="append",
+        default=[],
+        metavar="TERM=W",
+        help="set one loss term's weight (repeatable), e.g. hand_pose_reg=0",
+    )
+
+
+def loss_weights_from_args(
+    args: argparse.Namespace, base: LossWeights | None = None
+) -> LossWeights:
+    """``base`` (default: the paper's weights) with ``--fit-mano-params`` and every
+    ``--loss-weight TERM=W`` applied."""
+    weights = base or LossWeights()
+    if getattr(args, "fit_mano_params", False):
+        weights = weights.with_fits()
+    d = weights.as_dict()
+    for item in getattr(args, "loss_weight", []) or []:
+        name, sep, value = item.partition("=")
+        if not sep or name not in d:
+            raise ValueError(f"loss_weight: expected TERM=W with TERM in {sorted(d)}, got {item!r}")
+        d[name] = float(value)
+    return LossWeights(**d)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of the ``train`` command."""
-    parser.add_argument("--data", required=True, help="data set root")
-    parser.add_argument("--dataset", choices=DATASETS, default="synthetic")
+    add_data_arguments(parser)
     parser.add_argument("--out", required=True, help="run folder (checkpoints and logs)")
     add_model_arguments(parser)
     parser.add_argument(
@@ -741,9 +902,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--init-from",
         default=None,
-        help="checkpoint whose matching weights initialise the model "
-        "(e.g. a trained baseline, as the paper does)",
+        help="checkpoint whose matching weights initialise the model: a DHANet checkpoint "
+        "(e.g. a trained baseline, as the paper does) or obman_train's released "
+        "checkpoint.pth.tar (keys mapped by name; needs --atlas-linear)",
     )
+    add_loss_arguments(parser)
     parser.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -759,6 +922,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         curvature=args.curvature,
         learnable_curvature=args.learnable_curvature,
         mano=args.mano,
+        atlas_tanh=not args.atlas_linear,
     ).as_dict()
     return TrainConfig(
         out=str(args.out),
@@ -773,6 +937,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         grad_clip=args.grad_clip,
         pretrained=args.pretrained,
         init_from=args.init_from,
+        loss_weights=loss_weights_from_args(args).as_dict(),
         progress=not args.no_progress,
     )
 
@@ -781,10 +946,18 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     """Entry point of ``python -m examples.dhanet train``."""
     device = setup_distributed()
     cfg = config_from_args(args)
+    options = {
+        "shapenet_root": args.shapenet_root,
+        "ycb_root": args.ycb_root,
+        "mano": args.mano,
+        "crop": args.crop,
+    }
     train_set = build_dataset(
-        args.dataset, args.data, "train", args.augment, args.max_samples, args.seed
+        args.dataset, args.data, "train", args.augment, args.max_samples, args.seed, **options
     )
-    val_set = build_dataset(args.dataset, args.data, "val", False, args.max_samples, args.seed)
+    val_set = build_dataset(
+        args.dataset, args.data, "val", False, args.max_samples, args.seed, **options
+    )
     rank = _rank()
     try:
         result = fit(cfg, train_set, val_set, resume=args.resume, device=device)

@@ -13,11 +13,9 @@ import pytest
 import torch
 from PIL import Image
 
+from examples.dhanet.data.tiny import TinyDataset
 from examples.dhanet.evaluate import Evaluation, evaluate_model, format_table, write_report
 from examples.dhanet.models import DHANet, DHANetConfig
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_train import TinyDataset
 
 pytestmark = pytest.mark.usefixtures("one_thread")
 

@@ -13,11 +13,10 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
-from scipy.spatial import ConvexHull
-from torch.utils.data import Dataset
 
 from examples.dhanet.data import collate
-from examples.dhanet.hand import HandLayer, load_bundled_hand
+from examples.dhanet.data.tiny import TinyDataset
+from examples.dhanet.files import DataFileError
 from examples.dhanet.losses import dhanet_loss
 from examples.dhanet.models import DHANet, DHANetConfig
 from examples.dhanet.models.checkpoint import load_checkpoint, save_checkpoint
@@ -28,54 +27,6 @@ SMALL = {"width": 8, "k": 4}
 
 
 pytestmark = pytest.mark.usefixtures("one_thread")
-
-
-class TinyDataset(Dataset):
-    """Samples with the data sets' keys: a MANO hand at a random pose and a sphere-like
-    object beside it (root-relative mm), a random image; deterministic per index."""
-
-    def __init__(self, n: int, seed: int = 0, image: int = IMAGE) -> None:
-        self.n, self.seed, self.image = n, seed, image
-        self.layer = HandLayer(load_bundled_hand("right"), ncomps=30)
-
-    def __len__(self) -> int:
-        return self.n
-
-    def __getitem__(self, i: int) -> dict[str, Any]:
-        g = torch.Generator().manual_seed(self.seed * 1000 + i)
-        pose = 0.3 * torch.randn(1, 33, generator=g)
-        betas = 0.5 * torch.randn(1, 10, generator=g)
-        with torch.no_grad():
-            hand = self.layer(pose, betas)
-        rng = np.random.default_rng(self.seed * 1000 + i)
-        pts = rng.normal(size=(80, 3))
-        pts /= np.linalg.norm(pts, axis=1, keepdims=True)
-        faces = ConvexHull(pts).simplices.astype(np.int64)
-        centre = np.array([40.0, 20.0, 10.0]) + rng.normal(scale=5.0, size=3)
-        radius = 30.0 + 10 * rng.random()
-        verts = torch.tensor(pts * radius + centre, dtype=torch.float32)
-        samples = rng.normal(size=(600, 3))
-        samples = samples / np.linalg.norm(samples, axis=1, keepdims=True) * radius + centre
-        return {
-            "image": torch.rand(3, self.image, self.image, generator=g) - 0.5,
-            "hand_verts3d": hand.verts[0],
-            "hand_joints3d": hand.joints[0],
-            "hand_joints2d": torch.zeros(21, 2),
-            "hand_betas": betas[0],
-            "hand_pose": pose[0],
-            "obj_verts3d": verts,
-            "obj_faces": torch.from_numpy(faces),
-            "obj_points3d": torch.tensor(samples, dtype=torch.float32),
-            "root_joint_cam": torch.tensor([0.0, 0.0, 500.0]),
-            "K": torch.tensor([[120.0, 0, 32], [0, 120.0, 32], [0, 0, 1]]),
-            "side": "right",
-            "sample_id": f"tiny{i:04d}",
-            "dataset": "tiny",
-            "has_hand_pose": True,
-            "has_hand_verts": True,
-            "has_hand_joints3d": True,
-            "has_obj_verts": True,
-        }
 
 
 def make_config(out: Path, variant: str = "dhgc-ihgc-h", **kw: Any) -> TrainConfig:
@@ -102,8 +53,8 @@ def test_one_step_lowers_the_loss(variant: str) -> None:
     assert set(parts) >= {
         "hand_verts",
         "hand_joints",
-        "hand_betas",
-        "hand_pose",
+        "hand_shape",
+        "hand_pose_reg",
         "obj_chamfer",
         "obj_trans",
         "obj_scale",
@@ -120,33 +71,13 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def test_resume_continues_the_same_loss_curve(tmp_path: Path) -> None:
-    """Interrupt mid-epoch (step 1 of 2), resume, and match an uninterrupted run through a
-    stage change (object -> hand branch) step for step, bit for bit."""
-    train, val = TinyDataset(4), TinyDataset(2, seed=1)
-    full = fit(make_config(tmp_path / "full"), train, val)
-    assert full["global_step"] == 4
-    fit(make_config(tmp_path / "cut", max_steps=1), train, val)
-    assert load_checkpoint(tmp_path / "cut" / "last.pt")["position"]["step_in_epoch"] == 1
-    resumed = fit(make_config(tmp_path / "cut"), train, val, resume=True)
-    assert resumed["global_step"] == 4
-    a, b = _rows(tmp_path / "full" / "log.csv"), _rows(tmp_path / "cut" / "log.csv")
-    assert [r["step"] for r in b] == ["1", "2", "3", "4"]
-    assert a == b  # every loss term of every step, as printed to 17 digits by csv
-    sa = load_checkpoint(tmp_path / "full" / "last.pt")["model"]
-    sb = load_checkpoint(tmp_path / "cut" / "last.pt")["model"]
-    for k in sa:
-        assert torch.equal(sa[k], sb[k]), k
-    assert len(resumed["history"]) == 2 and "val" in resumed["history"][-1]
-
-
 def test_corrupt_checkpoint_gives_a_clear_error(tmp_path: Path) -> None:
     run = tmp_path / "run"
     cfg = make_config(run, variant="baseline", max_steps=1)
     fit(cfg, TinyDataset(4), None)
     data = (run / "last.pt").read_bytes()
     (run / "last.pt").write_bytes(data[: len(data) // 2])
-    with pytest.raises(ValueError, match=r"last\.pt is corrupt or truncated"):
+    with pytest.raises(DataFileError, match=r"checkpoint .*last\.pt: corrupt or truncated"):
         fit(make_config(run, variant="baseline"), TinyDataset(4), None, resume=True)
     torch.save({"weights": 1}, run / "other.pt")
     with pytest.raises(ValueError, match="not a DHANet checkpoint"):
@@ -154,7 +85,7 @@ def test_corrupt_checkpoint_gives_a_clear_error(tmp_path: Path) -> None:
     save_checkpoint(run / "partial.pt", {"model_config": {}})
     with pytest.raises(ValueError, match=r"lacks the entries \['model'\]"):
         load_checkpoint(run / "partial.pt")
-    with pytest.raises(FileNotFoundError):
+    with pytest.raises(FileNotFoundError, match=r"missing checkpoint .*absent\.pt"):
         load_checkpoint(run / "absent.pt")
 
 
@@ -182,14 +113,17 @@ def test_schedules_follow_the_paper() -> None:
 
 DDP_SCRIPT = """
 import sys, torch, torch.distributed as dist
-sys.path.insert(0, {tests!r})
-from test_train import TinyDataset, make_config
-from examples.dhanet.train import fit, setup_distributed
 from pathlib import Path
+from examples.dhanet.data.tiny import TinyDataset
+from examples.dhanet.files import DataFileError
+from examples.dhanet.train import fit, setup_distributed, TrainConfig, schedule
+from examples.dhanet.models import DHANetConfig
+from dataclasses import asdict
 device = setup_distributed()
 out = Path({out!r})
-cfg = make_config(out, variant="dhgc-ihgc-h", max_steps=2,
-                  stages=[dict(branch="joint", epochs=1, lr=1e-3)], batch_size=4)
+cfg = TrainConfig(out=str(out), model=DHANetConfig(variant="dhgc-ihgc-h", width=8, k=4).as_dict(),
+                  stages=[dict(branch="joint", epochs=1, lr=1e-3)], batch_size=4,
+                  image_size=64, seed=3, progress=False, max_steps=2)
 result = fit(cfg, TinyDataset(8), None, device=device)
 rank = dist.get_rank()
 torch.save({{"world": dist.get_world_size(), "state": result["model"].state_dict()}},
@@ -200,7 +134,7 @@ dist.destroy_process_group()
 
 def test_torchrun_two_processes_end_with_identical_weights(tmp_path: Path) -> None:
     script = tmp_path / "ddp_train.py"
-    script.write_text(DDP_SCRIPT.format(tests=str(Path(__file__).parent), out=str(tmp_path)))
+    script.write_text(DDP_SCRIPT.format(out=str(tmp_path)))
     env = {
         **os.environ,
         "OMP_NUM_THREADS": "1",

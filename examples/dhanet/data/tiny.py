@@ -1,5 +1,6 @@
-"""Writers of tiny data sets in the real on-disk formats (ObMan, HO-3D v2, FHB), for tests and
-smoke runs of the loaders without the real data.
+"""Tiny data for tests, benchmarks and smoke runs: writers of tiny data sets in the real
+on-disk formats (ObMan, HO-3D v2, FHB), and :class:`TinyDataset`, in-memory samples with the
+loaders' keys.
 
 Each writer poses the bundled hand with random parameters, places a small box near it, and
 writes exactly the files and keys the real data set has (see the loader modules), returning
@@ -16,14 +17,16 @@ from typing import Any
 import numpy as np
 import torch
 from PIL import Image
+from torch.utils.data import Dataset
 
 from examples.dhanet.data.fhb import FHB_CAM_EXTR, FHB_TO_MANOPTH
 from examples.dhanet.data.io import save_obj_text
 from examples.dhanet.data.transforms import axis_angle_matrix, matrix_axis_angle, project
 from examples.dhanet.hand import MANO_TO_MANOPTH, HandLayer, load_bundled_hand
+from examples.dhanet.icosphere import icosphere
 from examples.dhanet.shapes import make_shape
 
-__all__ = ["hand_sample", "write_tiny_fhb", "write_tiny_ho3d", "write_tiny_obman"]
+__all__ = ["TinyDataset", "hand_sample", "write_tiny_fhb", "write_tiny_ho3d", "write_tiny_obman"]
 
 _E = np.diag([1.0, -1.0, -1.0])
 
@@ -309,3 +312,56 @@ def write_tiny_fhb(root: str | Path, seed: int = 0, frames: int = 3) -> list[dic
         (sdir / "skeleton.txt").write_text("\n".join(skel_lines) + "\n")
         (odir / "object_pose.txt").write_text("\n".join(obj_lines) + "\n")
     return truth
+
+
+class TinyDataset(Dataset):
+    """``n`` in-memory samples with the data sets' keys (see :mod:`examples.dhanet.data`):
+    the bundled hand at a random pose and shape (30 PCA components), an icosphere of radius
+    30-40 mm beside it (162 vertices, subdivision 2) with 600 points sampled on the sphere, a
+    random ``image x image`` picture; all root-relative mm, deterministic per ``(seed, index)``.
+    For tests and benchmarks of the model and the training loop (no files are read)."""
+
+    def __init__(self, n: int, seed: int = 0, image: int = 64) -> None:
+        self.n, self.seed, self.image = n, seed, image
+        self.layer = HandLayer(load_bundled_hand("right"), ncomps=30)
+        verts, faces = icosphere(2)
+        self.sphere = np.asarray(verts, dtype=np.float64)
+        self.faces = torch.as_tensor(np.asarray(faces, dtype=np.int64))
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        if not 0 <= i < self.n:
+            raise IndexError(f"index: expected 0 <= index < {self.n}, got {i}")
+        g = torch.Generator().manual_seed(self.seed * 1000 + i)
+        pose = 0.3 * torch.randn(1, 33, generator=g)
+        betas = 0.5 * torch.randn(1, 10, generator=g)
+        with torch.no_grad():
+            hand = self.layer(pose, betas)
+        rng = np.random.default_rng(self.seed * 1000 + i)
+        centre = np.array([40.0, 20.0, 10.0]) + rng.normal(scale=5.0, size=3)
+        radius = 30.0 + 10 * rng.random()
+        samples = rng.normal(size=(600, 3))
+        samples = samples / np.linalg.norm(samples, axis=1, keepdims=True) * radius + centre
+        return {
+            "image": torch.rand(3, self.image, self.image, generator=g) - 0.5,
+            "hand_verts3d": hand.verts[0],
+            "hand_joints3d": hand.joints[0],
+            "hand_joints2d": torch.zeros(21, 2),
+            "hand_betas": betas[0],
+            "hand_pose": pose[0],
+            "obj_verts3d": torch.tensor(self.sphere * radius + centre, dtype=torch.float32),
+            "obj_faces": self.faces.clone(),
+            "obj_points3d": torch.tensor(samples, dtype=torch.float32),
+            "root_joint_cam": torch.tensor([0.0, 0.0, 500.0]),
+            "K": torch.tensor([[120.0, 0, 32], [0, 120.0, 32], [0, 0, 1]]),
+            "side": "right",
+            "sample_id": f"tiny{i:04d}",
+            "dataset": "tiny",
+            "has_hand_pose": True,
+            "has_hand_betas": True,
+            "has_hand_verts": True,
+            "has_hand_joints3d": True,
+            "has_obj_verts": True,
+        }

@@ -16,18 +16,24 @@ class AtlasNetDecoder(nn.Module):
     with batch norm and ReLU after the first three 1x1 convolutions (F = 512 gives the
     baseline's 515-515-257-128-3). The output ``out_factor * u`` is in millimetres
     (``out_factor = 200`` as in Hasson et al.'s ``AtlasBranch``): an object-centred shape
-    that the model then places with the scale and translation heads.
+    that the model then places with the scale and translation heads. With
+    ``use_tanh=False``, ``u_i = MLP([t_i, f])`` (obman_train's ``PointGenCon`` as its
+    training script builds it, ``atlas_use_tanh=False``).
 
     Args:
         feat_dim: size F of the global image feature (512).
-        out_factor: multiplier of the tanh output (200 mm).
+        out_factor: multiplier of the output (200 mm).
+        use_tanh: bound the output by ``tanh`` (the default here) or not (obman_train).
 
     Shapes:
         ``template: (N, 3)`` or ``(B, N, 3)``, ``feat: (B, F)`` -> ``(B, N, 3)`` mm.
     """
 
-    def __init__(self, feat_dim: int = 512, out_factor: float = 200.0) -> None:
+    def __init__(
+        self, feat_dim: int = 512, out_factor: float = 200.0, use_tanh: bool = True
+    ) -> None:
         super().__init__()
+        self.use_tanh = bool(use_tanh)
         b = feat_dim + 3
         self.feat_dim = feat_dim
         self.out_factor = float(out_factor)
@@ -42,7 +48,9 @@ class AtlasNetDecoder(nn.Module):
 
     def extra_repr(self) -> str:
         b = self.feat_dim + 3
-        return f"{b}-{b}-{b // 2}-{b // 4}-3, out_factor={self.out_factor:g}"
+        return (
+            f"{b}-{b}-{b // 2}-{b // 4}-3, out_factor={self.out_factor:g}, use_tanh={self.use_tanh}"
+        )
 
     def forward(self, template: Tensor, feat: Tensor) -> Tensor:
         """``template (N, 3)|(B, N, 3)``, ``feat (B, F)`` -> deformed vertices ``(B, N, 3)``."""
@@ -61,4 +69,5 @@ class AtlasNetDecoder(nn.Module):
         h = self.relu(self.bn1(self.conv1(torch.cat([x, f], dim=1))))
         h = self.relu(self.bn2(self.conv2(h)))
         h = self.relu(self.bn3(self.conv3(h)))
-        return self.out_factor * self.conv4(h).tanh().transpose(1, 2)
+        u = self.conv4(h)
+        return self.out_factor * (u.tanh() if self.use_tanh else u).transpose(1, 2)

@@ -1,27 +1,66 @@
-"""DHANet checkpoints: atomic writes, validated reads, rebuilding the model they describe."""
+"""DHANet checkpoints: atomic writes, reads that never run code, rebuilding the model.
+
+A checkpoint holds tensors and plain Python values only (numbers, strings, lists, dicts), so
+it is read with ``torch.load(weights_only=True)``: a file that references any other global
+(code) is refused before anything of it runs. Format version 1 (the example's first release)
+stored the numpy RNG state as a numpy array, which ``weights_only`` refuses; such a file gives
+an error with the one-off command that converts it, :func:`convert_checkpoint`
+(``python -m examples.dhanet convert-checkpoint OLD.pt``), which reads it with only numpy's
+array-reconstruction globals allowed, still without running code.
+"""
 
 from __future__ import annotations
 
 import os
+import pickle
 import tempfile
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
+from ..files import DataFileError, require_file
 from .dhanet import DHANet, DHANetConfig
 
 FORMAT = "dhanet-checkpoint"
-VERSION = 1
+VERSION = 2
 REQUIRED = ("format", "version", "model_config", "model")
+CONVERT = "python -m examples.dhanet convert-checkpoint"
+#: the globals a version-1 checkpoint references (its numpy RNG state), by any numpy version
+_V1_GLOBALS = {
+    "numpy.core.multiarray._reconstruct",
+    "numpy._core.multiarray._reconstruct",
+    "numpy.ndarray",
+    "numpy.dtype",
+    "numpy.dtypes.UInt32DType",
+}
+
+
+def _check_plain(value: Any, where: str) -> None:
+    """Raise ``TypeError`` naming the first value that is not a tensor or plain value."""
+    if isinstance(value, dict):
+        for k, v in value.items():
+            if not isinstance(k, (str, int)):
+                raise TypeError(f"{where}: key {k!r} is not a str or int")
+            _check_plain(v, f"{where}[{k!r}]")
+    elif isinstance(value, (list, tuple)):
+        for i, v in enumerate(value):
+            _check_plain(v, f"{where}[{i}]")
+    elif not isinstance(value, (torch.Tensor, int, float, str, bool, type(None))):
+        raise TypeError(f"{where}: a {type(value).__name__} is not a tensor or plain value")
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
     """Write ``state`` (plus format tags) to ``path`` atomically: a temporary file in the same
-    folder, flushed and fsynced, then ``os.replace``; a crash leaves the old file intact."""
+    folder, flushed and fsynced, then ``os.replace``; a crash leaves the old file intact.
+    ``state`` must hold only tensors and plain values (numbers, strings, None, lists, tuples,
+    dicts), so that ``torch.load(weights_only=True)`` reads it back; anything else is a
+    ``TypeError`` naming the entry, before the file is touched."""
+    _check_plain(state, "state")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": FORMAT, "version": VERSION, **state}
+    payload = {**state, "format": FORMAT, "version": VERSION}
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
@@ -34,34 +73,133 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
         raise
 
 
+def _unsafe_globals(path: Path) -> list[str] | None:
+    getter = getattr(torch.serialization, "get_unsafe_globals_in_checkpoint", None)
+    if getter is None:  # torch < 2.5
+        return None
+    try:
+        return list(getter(str(path)))
+    except Exception:
+        return None
+
+
+def read_weights_only(
+    path: str | Path, map_location: str | torch.device = "cpu", kind: str = "checkpoint"
+) -> Any:
+    """``torch.load(path, weights_only=True)`` with every failure as a
+    :class:`~examples.dhanet.files.DataFileError` naming the file (missing, truncated,
+    not a torch file, or referencing code, which is refused and named, never run)."""
+    path = require_file(path, kind)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = _unsafe_globals(path)
+        if found and set(found) <= _V1_GLOBALS:
+            raise DataFileError(
+                path,
+                "written in the first checkpoint format (a numpy RNG state, which "
+                "torch.load(weights_only=True) refuses); convert it once with "
+                f"`{CONVERT} {path}` (reads it without running code)",
+                kind=kind,
+            ) from None
+        what = f"the globals {found}" if found else f"code ({exc})".splitlines()[0]
+        raise DataFileError(
+            path,
+            f"refused: it references {what}; checkpoints here hold tensors and plain values "
+            "only (torch.load(weights_only=True)), nothing of the file was run",
+            kind=kind,
+        ) from None
+    except Exception as exc:
+        raise DataFileError(
+            path,
+            f"corrupt or truncated, cannot be read ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0] if str(exc) else ''}); delete it or use another one",
+            kind=kind,
+        ) from exc
+
+
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
     """Read and validate a checkpoint written by :func:`save_checkpoint`.
 
     Raises:
-        FileNotFoundError: no file at ``path``.
-        ValueError: the file is truncated/corrupt, not a DHANet checkpoint, or lacks one of
-            the required entries; the message names the file and what is wrong.
+        MissingFileError: no file at ``path`` (a ``FileNotFoundError`` too).
+        DataFileError: the file is truncated/corrupt, references code, is in the version-1
+            format (the message gives the conversion command), is not a DHANet checkpoint, or
+            lacks one of the required entries; the message names the file.
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint: no file at {path}")
-    try:
-        state = torch.load(path, map_location=map_location, weights_only=False)
-    except Exception as exc:
-        raise ValueError(
-            f"checkpoint: {path} is corrupt or truncated and cannot be read "
-            f"({type(exc).__name__}: {exc}); delete it or resume from another checkpoint"
-        ) from exc
+    state = read_weights_only(path, map_location)
     if not isinstance(state, dict) or state.get("format") != FORMAT:
-        raise ValueError(f"checkpoint: {path} is not a DHANet checkpoint (format tag missing)")
+        raise DataFileError(path, "not a DHANet checkpoint (format tag missing)", kind="checkpoint")
     missing = [k for k in REQUIRED if k not in state]
     if missing:
-        raise ValueError(f"checkpoint: {path} lacks the entries {missing}")
-    if state["version"] > VERSION:
-        raise ValueError(
-            f"checkpoint: {path} has version {state['version']}, this code reads <= {VERSION}"
+        raise DataFileError(path, f"lacks the entries {missing}", kind="checkpoint")
+    if not isinstance(state["version"], int) or state["version"] > VERSION:
+        raise DataFileError(
+            path, f"has version {state['version']}, this code reads <= {VERSION}", kind="checkpoint"
         )
+    if not isinstance(state["model"], dict) or not all(
+        isinstance(v, torch.Tensor) for v in state["model"].values()
+    ):
+        raise DataFileError(path, "its 'model' entry is not a state dict", kind="checkpoint")
     return state
+
+
+def _numpy_globals() -> list[Any]:
+    """numpy's array-reconstruction globals, under both module spellings (numpy 1 and 2)."""
+    try:
+        from numpy._core import multiarray
+    except ImportError:  # numpy < 2
+        from numpy.core import multiarray  # type: ignore[no-redef]
+    allowed: list[Any] = [np.ndarray, np.dtype]
+    for name in ("numpy.core.multiarray._reconstruct", "numpy._core.multiarray._reconstruct"):
+        allowed.append((multiarray._reconstruct, name))
+    allowed += [type(np.dtype(t)) for t in (np.uint32, np.int64, np.float64)]
+    return allowed
+
+
+def convert_checkpoint(src: str | Path, dst: str | Path | None = None) -> Path:
+    """Rewrite a version-1 checkpoint in the current format and return the written path.
+
+    The file is read with ``weights_only=True`` and only numpy's array reconstruction
+    allowed (``_reconstruct``, ``ndarray``, ``dtype``: no code runs); its numpy RNG states
+    become tensors. ``dst`` defaults to ``src`` (replaced atomically, the original kept as
+    ``src.v1``).
+    """
+    src = require_file(src, "checkpoint")
+    try:
+        with torch.serialization.safe_globals(_numpy_globals()):
+            state = torch.load(src, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise DataFileError(
+            src,
+            f"cannot be read as a version-1 checkpoint ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0]})",
+            kind="checkpoint",
+        ) from exc
+    if not isinstance(state, dict) or state.get("format") != FORMAT:
+        raise DataFileError(src, "not a DHANet checkpoint (format tag missing)", kind="checkpoint")
+    from ..train_state import plain_rng_state
+
+    state = dict(state)
+    state["rng"] = [plain_rng_state(r) for r in state.get("rng", [])]
+    if "optimizer" in state and "stage" not in state["optimizer"]:
+        # version 1 saved the optimiser of the stage it was in when the position says so,
+        # except at a stage boundary (the defect version 2 fixes): keep it only mid-stage
+        pos = state.get("position", {})
+        stage = int(pos.get("stage", 0))
+        boundary = int(pos.get("epoch", 0)) == 0 and int(pos.get("step_in_epoch", 0)) == 0
+        state["optimizer"] = {
+            "stage": stage - 1 if boundary else stage,
+            "state": state["optimizer"],
+        }
+    state.pop("version", None)
+    dst = Path(dst) if dst is not None else src
+    if dst == src:
+        backup = src.with_name(src.name + ".v1")
+        backup.write_bytes(src.read_bytes())
+    save_checkpoint(dst, state)
+    return dst
 
 
 def model_from_checkpoint(
@@ -69,9 +207,16 @@ def model_from_checkpoint(
 ) -> tuple[DHANet, dict[str, Any]]:
     """Rebuild the :class:`DHANet` a checkpoint describes, load its weights, eval mode."""
     state = load_checkpoint(path, map_location="cpu")
-    model = DHANet(DHANetConfig(**state["model_config"]))
+    try:
+        model = DHANet(DHANetConfig(**state["model_config"]))
+    except (TypeError, ValueError) as exc:
+        raise DataFileError(
+            path, f"its model configuration is not valid: {exc}", kind="checkpoint"
+        ) from exc
     try:
         model.load_state_dict(state["model"])
     except RuntimeError as exc:
-        raise ValueError(f"checkpoint: weights in {path} do not fit the model: {exc}") from exc
+        raise DataFileError(
+            path, f"its weights do not fit the model: {exc}", kind="checkpoint"
+        ) from exc
     return model.to(device).eval(), state

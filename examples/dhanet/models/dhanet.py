@@ -65,6 +65,9 @@ class DHANetConfig:
         offset_scale: mm per unit of the refinement offsets (10).
         mano: path of an official MANO pickle (``MANO_RIGHT.pkl``) for the hand layer, or
             None for the bundled procedural hand.
+        atlas_tanh: AtlasNet's output is ``200 tanh(.)`` mm (bounded; the default here) or,
+            with False, obman_train's ``200 (.)`` (``atlas_use_tanh=False``; needed to load
+            its released weights).
     """
 
     variant: str = "dhgc-ihgc-h"
@@ -81,6 +84,7 @@ class DHANetConfig:
     coord_scale: float = 100.0
     offset_scale: float = 10.0
     mano: str | None = None
+    atlas_tanh: bool = True
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -248,7 +252,7 @@ class DHANet(nn.Module):
         self.register_buffer(
             "joint_matrix", joint_vertex_matrix(self.hand_layer, assets), persistent=False
         )
-        self.atlas = AtlasNetDecoder(feat, out_factor=200.0)
+        self.atlas = AtlasNetDecoder(feat, out_factor=200.0, use_tanh=cfg.atlas_tanh)
         verts, faces = icosphere(3)
         self.register_buffer("obj_template", torch.as_tensor(verts, dtype=torch.float32))
         self.register_buffer("obj_faces", torch.as_tensor(faces, dtype=torch.long))
