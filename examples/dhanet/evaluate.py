@@ -1,12 +1,19 @@
-"""``python -m examples.dhanet evaluate``: the paper's four metrics over a split.
+"""``python -m examples.dhanet evaluate``: the metrics of the paper's table for the data set.
 
 Per sample: hand error = root-relative mean joint error (mm, 21 joints, no Procrustes);
-object error = Chamfer distance of the 642 predicted vertices to the 600 sampled
-ground-truth surface points (mm^2, mean squared nearest distance both ways, summed); max
-penetration = deepest predicted hand vertex inside the predicted object (mm); intersection
-volume of the predicted meshes by 0.5 cm voxels, solid (cm^3; the baseline's surface-voxel
-count is reported next to it, labelled). Samples lacking a ground truth
-(``has_hand_joints3d`` / ``has_obj_verts`` False) are left out of that metric's mean.
+hand vertex error = mean vertex error of the root-relative mesh (mm, no alignment); object
+error = Chamfer distance of the 642 predicted vertices to the 600 sampled ground-truth
+surface points (mm^2, mean squared nearest distance both ways, summed); max penetration =
+deepest predicted hand vertex inside the predicted object (mm); intersection volume of the
+predicted meshes by 0.5 cm voxels, solid (cm^3; the baseline's surface-voxel count is
+reported next to it, labelled). Samples lacking a ground truth (``has_hand_joints3d`` /
+``has_hand_verts`` / ``has_obj_verts`` False) are left out of that metric's mean (its count
+``n`` says how many had it).
+
+The table has the paper's columns for the data set (:data:`TABLE_COLUMNS`): ObMan, FHB- and
+the synthetic set the hand (joint) error, object error, max penetration and intersection
+volume (paper Tables 1, 2, 4); HO-3D the hand error on mesh vertices and the object error
+(Table 3). ``metrics.json`` holds every metric of every sample either way.
 
 Writes to ``--out``: ``table.txt`` and ``metrics.json`` (summary and per-sample values),
 ``renders/{best,worst}_NN_<sample>.png`` (input overlay and a second view, via
@@ -32,19 +39,46 @@ from .metrics import (
     intersection_volume,
     max_penetration_depth,
     mean_joint_error,
+    mean_vertex_error,
 )
 from .models import DHANet
 from .models.checkpoint import model_from_checkpoint
-from .train import DATASETS, build_dataset, collate_fn, prepare_image, to_device
+from .train import add_data_arguments, build_dataset, collate_fn, prepare_image, to_device
 
-#: (json key, column title, unit) in the paper's table order
+#: (json key, column title, unit) in the paper's table order (ObMan, FHB-, ablation)
 COLUMNS = (
     ("hand_error_mm", "Hand error", "mm"),
     ("object_error_mm2", "Object error", "mm^2"),
     ("max_penetration_mm", "Max. penetra.", "mm"),
     ("intersection_volume_cm3", "Intersect. vol.", "cm^3"),
 )
-EXTRA = ("intersection_volume_surface_cm3",)
+#: HO-3D's table (paper Table 3): the hand error on the mesh vertices, the object error
+HO3D_COLUMNS = (
+    ("hand_vertex_error_mm", "Hand error (vertices)", "mm"),
+    ("object_error_mm2", "Object error", "mm^2"),
+)
+#: the table of each data set (data sets not listed use :data:`COLUMNS`)
+TABLE_COLUMNS = {"obman": COLUMNS, "synthetic": COLUMNS, "fhb": COLUMNS, "ho3d": HO3D_COLUMNS}
+#: computed for every data set besides the table's columns
+EXTRA = ("hand_vertex_error_mm", "intersection_volume_surface_cm3")
+METRICS = (*(c[0] for c in COLUMNS), *EXTRA)
+
+
+def dataset_name(dataset: Any) -> str | None:
+    """The ``name`` of a data set (``'obman'``, ``'ho3d'``, ...), looking through wrappers
+    (``Subset``, ``CachedDataset``); None when it has none."""
+    for _ in range(8):
+        if dataset is None or isinstance(dataset, str):
+            return dataset
+        if getattr(dataset, "name", None):
+            return str(dataset.name)
+        dataset = getattr(dataset, "dataset", None) or getattr(dataset, "base", None)
+    return None
+
+
+def table_columns(dataset: Any) -> tuple[tuple[str, str, str], ...]:
+    """The paper's columns for a data set (an object with a ``name``, or a name)."""
+    return TABLE_COLUMNS.get(dataset_name(dataset) or "", COLUMNS)
 
 
 @dataclass
@@ -103,7 +137,7 @@ def evaluate_model(
     device = device or next(model.parameters()).device
     model.eval()
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False, collate_fn=collate_fn)
-    keys = [c[0] for c in COLUMNS] + list(EXTRA)
+    keys = list(METRICS)
     vals: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     ids: list[str] = []
     it: Any = loader
@@ -119,8 +153,10 @@ def evaluate_model(
         b = out.hand_joints.shape[0]
         nan = torch.full((b,), math.nan, device=device)
         has_j = _flag(batch, "has_hand_joints3d", b, device)
+        has_v = _flag(batch, "has_hand_verts", b, device)
         has_o = _flag(batch, "has_obj_verts", b, device)
         hand = mean_joint_error(out.hand_joints, batch["hand_joints3d"])
+        hand_v = mean_vertex_error(out.hand_verts, batch["hand_verts3d"])
         obj = chamfer_distance(out.obj_verts, batch["obj_points3d"])
         pen = max_penetration_depth(out.hand_verts, out.obj_verts, faces)
         vol = intersection_volume(
@@ -139,26 +175,33 @@ def evaluate_model(
             voxel_size_mm=voxel_size_mm,
             mode="surface",
         )
-        for k, v in zip(
-            keys,
-            (torch.where(has_j, hand, nan), torch.where(has_o, obj, nan), pen, vol, surf),
-            strict=True,
-        ):
-            vals[k].append(v.float().cpu().numpy())
+        values = {
+            "hand_error_mm": torch.where(has_j, hand, nan),
+            "object_error_mm2": torch.where(has_o, obj, nan),
+            "max_penetration_mm": pen,
+            "intersection_volume_cm3": vol,
+            "hand_vertex_error_mm": torch.where(has_v, hand_v, nan),
+            "intersection_volume_surface_cm3": surf,
+        }
+        for k in keys:
+            vals[k].append(values[k].float().cpu().numpy())
         ids.extend(str(s) for s in batch["sample_id"])
     return Evaluation(ids, {k: np.concatenate(v) if v else np.zeros(0) for k, v in vals.items()})
 
 
 def format_table(
-    rows: Sequence[tuple[str, dict[str, dict[str, float]]]], spread: bool = False
+    rows: Sequence[tuple[str, dict[str, dict[str, float]]]],
+    spread: bool = False,
+    columns: Sequence[tuple[str, str, str]] = COLUMNS,
 ) -> str:
-    """A Markdown table in the paper's layout; ``rows`` are ``(label, summary)`` pairs,
-    with ``spread`` the cells read ``mean ± std``."""
-    head = "| Method | " + " | ".join(f"{t} ({u})" for _, t, u in COLUMNS) + " |"
-    lines = [head, "|" + "---|" * (len(COLUMNS) + 1)]
+    """A Markdown table in the paper's layout (``columns``: :data:`COLUMNS`, or a data set's
+    from :func:`table_columns`); ``rows`` are ``(label, summary)`` pairs, with ``spread``
+    the cells read ``mean ± std``."""
+    head = "| Method | " + " | ".join(f"{t} ({u})" for _, t, u in columns) + " |"
+    lines = [head, "|" + "---|" * (len(columns) + 1)]
     for label, summ in rows:
         cells = []
-        for key, _, _ in COLUMNS:
+        for key, _, _ in columns:
             s = summ.get(key, {"mean": math.nan, "std": math.nan})
             cell = f"{s['mean']:.1f}"
             if spread:
@@ -247,11 +290,16 @@ def write_report(
     out_dir.mkdir(parents=True, exist_ok=True)
     device = device or next(model.parameters()).device
     summary = ev.summary()
-    table = format_table([(label, summary)])
-    note = (
-        f"Intersect. vol. counts solid voxels at 0.5 cm; the baseline's surface-voxel count "
-        f"is {summary['intersection_volume_surface_cm3']['mean']:.1f} cm^3."
-    )
+    columns = table_columns(dataset)
+    table = format_table([(label, summary)], columns=columns)
+    n = len(ev.sample_ids)
+    counts = "; ".join(f"{t}: {summary[k]['n']} of {n}" for k, t, _ in columns)
+    note = f"Samples with the ground truth of each column: {counts}."
+    if any(k == "intersection_volume_cm3" for k, _, _ in columns):
+        note += (
+            f"\nIntersect. vol. counts solid voxels at 0.5 cm; the baseline's surface-voxel "
+            f"count is {summary['intersection_volume_surface_cm3']['mean']:.1f} cm^3."
+        )
     (out_dir / "table.txt").write_text(table + "\n\n" + note + "\n")
     order = ev.ranking()
     n = min(num_render, len(order))
@@ -281,6 +329,8 @@ def write_report(
             )
     report = {
         "label": label,
+        "dataset": dataset_name(dataset),
+        "columns": [k for k, _, _ in columns],
         "summary": summary,
         "table": table,
         "renders": renders,
@@ -304,8 +354,7 @@ def _safe(name: str) -> str:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Flags of the ``evaluate`` command."""
     parser.add_argument("--checkpoint", required=True, help="a train run's best.pt or last.pt")
-    parser.add_argument("--data", required=True, help="data set root")
-    parser.add_argument("--dataset", choices=DATASETS, default="synthetic")
+    add_data_arguments(parser, crop_default=None)
     parser.add_argument("--split", default="test", choices=("train", "val", "test"))
     parser.add_argument("--out", required=True, help="folder for the table, renders, meshes")
     parser.add_argument("--batch-size", type=int, default=16)
@@ -323,8 +372,20 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
 
     device = torch.device(args.device or ("cuda" if torch.cuda.is_available() else "cpu"))
     model, state = model_from_checkpoint(args.checkpoint, device)
-    image_size = int(state.get("train", {}).get("image_size", 256))
-    dataset = build_dataset(args.dataset, args.data, args.split, False, args.max_samples)
+    train = state.get("train", {})
+    image_size = int(train.get("image_size", 256))
+    crop = args.crop or train.get("data", {}).get("crop", "full")
+    dataset = build_dataset(
+        args.dataset,
+        args.data,
+        args.split,
+        False,
+        args.max_samples,
+        shapenet_root=args.shapenet_root,
+        ycb_root=args.ycb_root,
+        mano=model.cfg.mano,
+        crop=crop if args.dataset in ("obman", "synthetic") else "full",
+    )
     if len(dataset) == 0:
         raise ValueError(f"split: {args.split!r} of {args.data} has no samples")
     ev = evaluate_model(

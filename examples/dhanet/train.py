@@ -162,6 +162,7 @@ class TrainConfig:
     pretrained: str | None = None
     init_from: str | None = None
     progress: bool = True
+    data: dict[str, Any] = field(default_factory=dict)
 
 
 # ---- distributed helpers ---------------------------------------------------------------------
@@ -281,8 +282,9 @@ def build_dataset(
     return classes[name](root, split, **kwargs)
 
 
-def add_data_arguments(parser: argparse.ArgumentParser) -> None:
-    """Data set flags shared by ``train`` and ``evaluate``."""
+def add_data_arguments(parser: argparse.ArgumentParser, crop_default: str | None = "full") -> None:
+    """Data set flags shared by ``train`` and ``evaluate`` (``evaluate``'s ``--crop``
+    defaults to the one its checkpoint was trained with)."""
     parser.add_argument("--data", required=True, help="data set root")
     parser.add_argument("--dataset", choices=DATASETS, default="synthetic")
     parser.add_argument(
@@ -294,9 +296,10 @@ def add_data_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--crop",
         choices=("full", "hand"),
-        default="full",
+        default=crop_default,
         help="obman/synthetic: the full frame, or obman_train's crop around the hand "
-        "(2.2 x the 2-D joints' extent)",
+        "(2.2 x the 2-D joints' extent)"
+        + ("" if crop_default else "; default: the checkpoint's training crop"),
     )
 
 
@@ -939,6 +942,14 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         init_from=args.init_from,
         loss_weights=loss_weights_from_args(args).as_dict(),
         progress=not args.no_progress,
+        data={
+            "dataset": args.dataset,
+            "root": str(args.data),
+            "crop": args.crop,
+            "augment": bool(args.augment),
+            "shapenet_root": args.shapenet_root,
+            "ycb_root": args.ycb_root,
+        },
     )
 
 
