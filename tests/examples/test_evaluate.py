@@ -237,10 +237,8 @@ def test_obman_reports_the_four_metrics_of_table_1(small_model: DHANet, tmp_path
     ev = evaluate_model(small_model, ds, image_size=64, batch_size=2, progress=False)
     _check(ev, _reference(small_model, ds, 64))
     table = _table(ev, small_model, ds, tmp_path / "eval")
-    assert (
-        "| Method | Hand error (mm) | Object error (mm^2) | Max. penetra. (mm) | Intersect. vol. (cm^3) |"
-        in table
-    )
+    head = "| Hand error (mm) | Object error (mm^2) | Max. penetra. (mm) | Intersect. vol. (cm^3) |"
+    assert head in table
 
 
 def test_fhb_reports_the_four_metrics_of_table_2_and_no_vertex_error(

@@ -5,6 +5,7 @@ history.json, weights, optimiser state); the version-1 checkpoint format and its
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import random
 from dataclasses import asdict
@@ -102,7 +103,7 @@ def test_resume_at_every_boundary_equals_the_uninterrupted_run(
     assert full["global_step"] == total
     cut = tmp_path / "cut"
     done = fit(config(cut, preset, epochs, variant, max_steps=cuts[0]), train, val)
-    for prev, step in zip(cuts[:-1], cuts[1:], strict=True):
+    for prev, step in itertools.pairwise(cuts):
         assert done["global_step"] == prev
         done = fit(config(cut, preset, epochs, variant, max_steps=step), train, val, resume=True)
     assert done["global_step"] == cuts[-1]
@@ -173,7 +174,7 @@ def test_resume_refuses_other_loss_weights_and_a_damaged_log(
     weights = {"hand_pose_reg": 0.0}
     cfg = config(tmp_path, "joint", [2])
     cfg.loss_weights = {**cfg.loss_weights, **weights}
-    with pytest.raises(ValueError, match="resume: .* loss weights"):
+    with pytest.raises(ValueError, match=r"resume: .* loss weights"):
         fit(cfg, train, None, resume=True)
     log = tmp_path / "log.csv"
     lines = log.read_text().splitlines()
