@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
 import torch
 
+from examples.dhanet.data import collate
+from examples.dhanet.data.tiny import TinyDataset
+from examples.dhanet.losses import dhanet_loss
 from examples.dhanet.models import (
     VARIANTS,
     AtlasNetDecoder,
@@ -19,6 +23,7 @@ from examples.dhanet.models import (
     VectorHead,
     load_pretrained,
 )
+from examples.dhanet.train import make_optimizer
 
 SMALL = {"width": 8, "k": 4}
 IMAGE = 128  # deep maps 4x4, shallow 32x32
@@ -180,7 +185,7 @@ def test_variant_forward_backward(variant: str, image: torch.Tensor) -> None:
     if variant != "baseline":
         assert model.hand_refine is not None
         dec = model.hand_refine.decoder.out
-        assert dec.weight.grad.abs().sum() > 0  # the refinement receives a gradient
+        assert dec.weight.grad.abs().sum() > 0  # the zero last layer itself learns first
         space = "Euclidean" if variant.endswith("eu") else "PoincareBall"
         assert type(model.hand_refine.manifold).__name__ == space
         assert (model.hand_refine.ihgc is not None) == ("ihgc" in variant)
@@ -262,3 +267,52 @@ def test_first_dhgc_starts_well_inside_the_ball(image: torch.Tensor) -> None:
     assert len(seen) == 2
     for out in seen:
         assert float(out.norm(dim=-1).max()) < 0.95
+
+
+@pytest.mark.parametrize("variant", ["dhgc-ihgc-h", "dhgc-ihgc-eu"])
+def test_graph_layers_learn_inside_dhanet_within_the_first_steps(variant: str) -> None:
+    """Training DHANet on its loss: at step 0 the zero-initialised offset decoder blocks
+    every DHGC/IHGC gradient (exactly zero); from the next step on every DHGC and IHGC
+    parameter of both refiners has a non-zero gradient, the steps move them, and they
+    change the refined meshes (putting their initial values back changes the output)."""
+    torch.manual_seed(0)
+    model = DHANet(DHANetConfig(variant=variant, width=4, k=4)).train()
+    batch = collate([TinyDataset(2, image=64)[i] for i in range(2)])
+    opt = make_optimizer(model, 1e-3)
+    graph = {
+        n: p
+        for n, p in model.named_parameters()
+        if n.startswith(("hand_refine.", "obj_refine.")) and (".dhgc" in n or ".ihgc" in n)
+    }
+    assert any(".ihgc." in n for n in graph) and any(".dhgc1." in n for n in graph)
+    assert {n.split(".")[0] for n in graph} == {"hand_refine", "obj_refine"}
+    start = {n: p.detach().clone() for n, p in graph.items()}
+    got_grad = dict.fromkeys(graph, False)
+    for step in range(3):
+        loss, _ = dhanet_loss(model(batch["image"]), batch)
+        opt.zero_grad(set_to_none=False)
+        loss.backward()
+        norms = {n: float(p.grad.abs().sum()) for n, p in graph.items()}
+        if step == 0:
+            assert all(v == 0.0 for v in norms.values())  # why the old test was vacuous
+        for n, v in norms.items():
+            assert math.isfinite(v), n
+            got_grad[n] |= v > 0
+        opt.step()
+    assert all(got_grad.values()), [n for n, g in got_grad.items() if not g]
+    moved = [n for n, p in graph.items() if not torch.equal(p, start[n])]
+    assert moved == list(graph)
+    model.eval()
+    with torch.no_grad():
+        out = model(batch["image"])
+        assert (out.hand_verts - out.hand_verts_init).abs().max() > 0
+        assert (out.obj_verts - out.obj_verts_init).abs().max() > 0
+        trained = {n: p.detach().clone() for n, p in graph.items()}
+        for n, p in graph.items():
+            p.copy_(start[n])
+        reset = model(batch["image"])
+        for n, p in graph.items():
+            p.copy_(trained[n])
+    assert (reset.hand_verts - out.hand_verts).abs().max() > 1e-6
+    assert (reset.obj_verts - out.obj_verts).abs().max() > 1e-6
+    torch.testing.assert_close(reset.hand_verts_init, out.hand_verts_init)  # only refinement
