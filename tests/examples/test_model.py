@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -316,3 +317,214 @@ def test_graph_layers_learn_inside_dhanet_within_the_first_steps(variant: str) -
     assert (reset.hand_verts - out.hand_verts).abs().max() > 1e-6
     assert (reset.obj_verts - out.obj_verts).abs().max() > 1e-6
     torch.testing.assert_close(reset.hand_verts_init, out.hand_verts_init)  # only refinement
+
+
+# ---- obman_train's released checkpoint -------------------------------------------------------
+
+
+def obman_train_state_dict(
+    gen: torch.Generator,
+    separate_encoder: bool = True,
+    use_shape: bool = True,
+    hidden: tuple[int, ...] = (1024, 256),
+) -> dict[str, torch.Tensor]:
+    """A state dict with the names and shapes of obman_train's ``HandNet`` as its README's
+    training command builds it (``--atlas_separate_encoder --atlas_predict_trans
+    --atlas_predict_scale --mano_use_shape --mano_use_pca``, ResNet-18, 30 PCA components),
+    saved from ``DataParallel`` (``module.`` prefix); random values."""
+    sd: dict[str, torch.Tensor] = {}
+
+    def put(name: str, *shape: int) -> None:
+        if name.endswith("num_batches_tracked"):
+            sd["module." + name] = torch.tensor(100)
+        elif name.endswith("running_var"):
+            sd["module." + name] = torch.rand(shape, generator=gen) + 0.5
+        else:
+            sd["module." + name] = 0.05 * torch.randn(shape, generator=gen)
+
+    encoders = ["base_net", "atlas_base_net"] if separate_encoder else ["base_net"]
+    for enc in encoders:
+        for k, shape in torchvision_resnet18_shapes().items():
+            put(f"{enc}.{k}", *shape)
+    sizes = [512, *hidden]
+    for i, (a, b) in enumerate(itertools.pairwise(sizes)):
+        put(f"mano_branch.base_layer.{2 * i}.weight", b, a)  # Linear, ReLU, Linear, ReLU
+        put(f"mano_branch.base_layer.{2 * i}.bias", b)
+    put("mano_branch.pose_reg.weight", 33, hidden[-1])
+    put("mano_branch.pose_reg.bias", 33)
+    if use_shape:
+        put("mano_branch.shape_reg.0.weight", 10, hidden[-1])
+        put("mano_branch.shape_reg.0.bias", 10)
+    for side in ("right", "left"):  # manopth ManoLayer buffers
+        p = f"mano_branch.mano_layer_{side}."
+        for name, shape in {
+            "th_betas": (1, 10),
+            "th_shapedirs": (778, 3, 10),
+            "th_posedirs": (778, 3, 135),
+            "th_v_template": (1, 778, 3),
+            "th_J_regressor": (16, 778),
+            "th_weights": (778, 16),
+            "th_hands_mean": (1, 45),
+            "th_comps": (45, 45),
+            "th_selected_comps": (30, 45),
+        }.items():
+            put(p + name, *shape)
+        sd["module." + p + "th_faces"] = torch.randint(0, 778, (1538, 3), generator=gen)
+    b = 515  # PointGenCon(bottleneck_size=3 + 512)
+    for i, (cin, cout) in enumerate([(b, b), (b, b // 2), (b // 2, b // 4), (b // 4, 3)], 1):
+        put(f"atlas_branch.decoder.conv{i}.weight", cout, cin, 1)
+        put(f"atlas_branch.decoder.conv{i}.bias", cout)
+        if i < 4:
+            for stat in ("weight", "bias", "running_mean", "running_var"):
+                put(f"atlas_branch.decoder.bn{i}.{stat}", cout)
+            put(f"atlas_branch.decoder.bn{i}.num_batches_tracked")
+    for head, out in (("decode_trans", 3), ("decode_scale", 1)):
+        put(f"atlas_branch.{head}.0.weight", 256, 512)
+        put(f"atlas_branch.{head}.0.bias", 256)
+        put(f"atlas_branch.{head}.2.weight", out, 256)
+        put(f"atlas_branch.{head}.2.bias", out)
+    return sd
+
+
+def _obman_train_forward(sd: dict[str, torch.Tensor], f_h, f_o, template) -> dict:
+    """obman_train's HandNet heads evaluated from the raw state dict (eval mode): the MANO
+    branch MLP, ``objpoints3d = scale * (200 * PointGenCon([t, f_o])) + trans``."""
+    g = {k.removeprefix("module."): v for k, v in sd.items()}
+    F_ = torch.nn.functional
+    h = F_.relu(
+        F_.linear(f_h, g["mano_branch.base_layer.0.weight"], g["mano_branch.base_layer.0.bias"])
+    )
+    h = F_.relu(
+        F_.linear(h, g["mano_branch.base_layer.2.weight"], g["mano_branch.base_layer.2.bias"])
+    )
+    pose = F_.linear(h, g["mano_branch.pose_reg.weight"], g["mano_branch.pose_reg.bias"])
+    shape = F_.linear(h, g["mano_branch.shape_reg.0.weight"], g["mano_branch.shape_reg.0.bias"])
+    x = torch.cat(
+        [template.T[None].expand(len(f_o), -1, -1), f_o[:, :, None].expand(-1, -1, len(template))],
+        1,
+    )
+    d = "atlas_branch.decoder."
+    for i in (1, 2, 3):
+        x = F_.conv1d(x, g[f"{d}conv{i}.weight"], g[f"{d}conv{i}.bias"])
+        x = F_.batch_norm(
+            x,
+            g[f"{d}bn{i}.running_mean"],
+            g[f"{d}bn{i}.running_var"],
+            g[f"{d}bn{i}.weight"],
+            g[f"{d}bn{i}.bias"],
+            False,
+        )
+        x = F_.relu(x)
+    verts = 200.0 * F_.conv1d(x, g[f"{d}conv4.weight"], g[f"{d}conv4.bias"]).transpose(1, 2)
+
+    def mlp(name: str, f: torch.Tensor) -> torch.Tensor:
+        a = F_.relu(
+            F_.linear(f, g[f"atlas_branch.{name}.0.weight"], g[f"atlas_branch.{name}.0.bias"])
+        )
+        return F_.linear(a, g[f"atlas_branch.{name}.2.weight"], g[f"atlas_branch.{name}.2.bias"])
+
+    trans, scale = mlp("decode_trans", f_h), mlp("decode_scale", f_h)
+    return {"pose": pose, "shape": shape, "obj": scale[:, None] * verts + trans[:, None]}
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    import numpy as np
+
+    sd = obman_train_state_dict(torch.Generator().manual_seed(0))
+    path = tmp_path_factory.mktemp("obman_train") / "checkpoint.pth.tar"
+    torch.save(
+        {
+            "epoch": 200,
+            "network": "manonet",
+            "state_dict": sd,
+            "best_score": np.float64(0.5),
+            "optimizer": {"state": {}, "param_groups": []},
+        },
+        path,
+    )
+    return path, sd
+
+
+class TestObmanTrainCheckpoint:
+    def test_keys_map_by_name_and_the_baseline_computes_obman_train(self, saved) -> None:
+        from examples.dhanet.models.obman_train import load_obman_train
+
+        path, sd = saved
+        torch.manual_seed(0)
+        model = DHANet(DHANetConfig(variant="baseline", atlas_tanh=False)).eval()
+        notes = load_obman_train(model, path)
+        assert any("mano_layer_right.th_v_template differs" in n for n in notes)
+        own = model.state_dict()
+        g = {k.removeprefix("module."): v for k, v in sd.items()}
+        assert torch.equal(
+            own["hand_encoder.backbone.layer3.1.bn2.running_var"],
+            g["base_net.layer3.1.bn2.running_var"],
+        )
+        assert torch.equal(
+            own["obj_encoder.backbone.conv1.weight"], g["atlas_base_net.conv1.weight"]
+        )
+        assert torch.equal(own["hand_head.mlp.2.weight"], g["mano_branch.base_layer.2.weight"])
+        assert torch.equal(
+            own["atlas.bn3.running_mean"], g["atlas_branch.decoder.bn3.running_mean"]
+        )
+        assert torch.equal(own["trans_head.fc2.bias"] * 200, g["atlas_branch.decode_trans.2.bias"])
+        image = torch.rand(2, 3, 64, 64, generator=torch.Generator().manual_seed(1)) - 0.5
+        with torch.no_grad():
+            out = model(image)
+            f_h = model.hand_encoder(image).global_feat
+            f_o = model.obj_encoder(image).global_feat
+            ref = _obman_train_forward(sd, f_h, f_o, model.obj_template)
+        torch.testing.assert_close(out.hand_pose, ref["pose"])
+        torch.testing.assert_close(out.hand_betas, ref["shape"])
+        torch.testing.assert_close(out.obj_verts, ref["obj"], rtol=1e-4, atol=1e-3)
+
+    def test_variants_shared_encoder_and_errors(self, saved, tmp_path: Path) -> None:
+        from examples.dhanet.files import DataFileError
+        from examples.dhanet.models.obman_train import (
+            is_obman_train_checkpoint,
+            load_obman_train,
+            map_obman_train_state_dict,
+        )
+
+        path, _ = saved
+        model = DHANet(DHANetConfig(variant="baseline", atlas_tanh=False))
+        with pytest.raises(ValueError, match="atlas_tanh"):
+            load_obman_train(DHANet(DHANetConfig(variant="baseline", width=8, k=4)), path)
+        gen = torch.Generator().manual_seed(2)
+        shared = obman_train_state_dict(gen, separate_encoder=False, use_shape=False)
+        mapped, notes = map_obman_train_state_dict(shared, model)
+        assert torch.equal(
+            mapped["obj_encoder.backbone.conv1.weight"], shared["module.base_net.conv1.weight"]
+        )
+        assert not mapped["hand_head.betas.weight"].any() and len(notes) >= 2
+        bad = dict(shared, **{"module.mano_branch.left_skeleton_reg.weight": torch.eye(21)})
+        with pytest.raises(ValueError, match="left_skeleton_reg"):
+            map_obman_train_state_dict(bad, model)
+        with pytest.raises(ValueError, match="base_layer has 1 linear layers"):
+            map_obman_train_state_dict(obman_train_state_dict(gen, hidden=(256,)), model)
+        lacking = {k: v for k, v in shared.items() if "pose_reg" not in k}
+        with pytest.raises(ValueError, match=r"lacks the weights of \['hand_head.pose"):
+            map_obman_train_state_dict(lacking, model)
+        with pytest.raises(ValueError, match="shapes differ"):
+            map_obman_train_state_dict(shared, DHANet(DHANetConfig(variant="baseline", width=8)))
+        torch.save({"model": {"w": torch.zeros(1)}}, tmp_path / "other.pt")
+        assert not is_obman_train_checkpoint(tmp_path / "other.pt")
+        with pytest.raises(DataFileError, match=r"other\.pt: not an obman_train checkpoint"):
+            load_obman_train(model, tmp_path / "other.pt")
+
+    def test_train_init_from_takes_the_obman_train_file(self, saved, tmp_path: Path) -> None:
+        from dataclasses import asdict
+
+        from examples.dhanet.train import TrainConfig, build_model, schedule
+
+        path, sd = saved
+        cfg = TrainConfig(
+            out=str(tmp_path),
+            model=DHANetConfig(variant="dhgc-h", atlas_tanh=False).as_dict(),
+            stages=[asdict(s) for s in schedule("joint", [1])],
+            init_from=str(path),
+        )
+        model = build_model(cfg, torch.device("cpu"))
+        assert torch.equal(model.atlas.conv4.weight, sd["module.atlas_branch.decoder.conv4.weight"])
+        assert not model.hand_refine.decoder.out.weight.any()  # the refiners start as identity
