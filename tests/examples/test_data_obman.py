@@ -166,3 +166,28 @@ def test_missing_and_corrupt_files_name_file_and_index(tmp_path: Path) -> None:
         MissingFileError, match=r"sample 0: missing OBJ mesh .*model_normalized\.obj"
     ):
         ds[0]
+
+
+def test_hand_crop_as_obman_train(tiny: tuple[Path, list[dict]]) -> None:
+    """``crop='hand'``: a square of 2.2 x the larger side of the 2-D joints' box, centred on
+    the box centre truncated to whole pixels (obman_train's get_annot_center/scale)."""
+    root, _ = tiny
+    full = ObManDataset(root, "train", shapenet_root=root / "ShapeNetCore.v2")
+    hand = ObManDataset(root, "train", shapenet_root=root / "ShapeNetCore.v2", crop="hand")
+    for i in range(2):
+        a, b = full[i], hand[i]
+        assert b["image"].shape == (3, 256, 256)
+        j = a["hand_joints2d"].double().numpy()  # full frame: the stored 256 x 256 pixels
+        lo, hi = j.min(0), j.max(0)
+        centre, side = np.trunc((lo + hi) / 2), 2.2 * (hi - lo).max()
+        expected = (j - centre) * (256 / side) + 255 / 2
+        np.testing.assert_allclose(b["hand_joints2d"].double().numpy(), expected, atol=1e-3)
+        torch.testing.assert_close(b["hand_joints3d"], a["hand_joints3d"])  # 3-D unchanged
+        K = b["K"].double().numpy()
+        np.testing.assert_allclose(
+            project(b["hand_joints3d"].double().numpy() + b["root_joint_cam"].double().numpy(), K),
+            b["hand_joints2d"].double().numpy(),
+            atol=1e-2,
+        )
+    with pytest.raises(ValueError, match="crop"):
+        ObManDataset(root, "train", crop="box")
