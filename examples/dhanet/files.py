@@ -38,6 +38,7 @@ __all__ = [
     "PickleFormat",
     "load_npz",
     "load_pickle",
+    "read_weights_only",
     "require_file",
 ]
 
@@ -281,8 +282,9 @@ def load_pickle(path: str | Path, fmt: PickleFormat = META_PICKLE, sample: Any =
     if not data:
         raise DataFileError(path, "empty file", kind=fmt.name, sample=sample)
     try:
-        for _ in pickletools.genops(data):  # opcodes and declared lengths, builds nothing
-            pass
+        for op, arg, pos in pickletools.genops(data):  # opcodes and lengths, builds nothing
+            if op.name == "FRAME" and arg > len(data) - pos:
+                raise ValueError(f"a frame of {arg} bytes at byte {pos}, beyond the file's end")
     except (ValueError, struct.error, OverflowError, UnicodeError) as err:
         raise DataFileError(
             path, f"not a complete pickle ({err})", kind=fmt.name, sample=sample
@@ -372,3 +374,48 @@ def load_npz(
             kind=kind,
             sample=sample,
         ) from err
+
+
+# ---- torch files -------------------------------------------------------------------------
+
+
+def _unsafe_globals(path: Path) -> list[str] | None:
+    import torch
+
+    getter = getattr(torch.serialization, "get_unsafe_globals_in_checkpoint", None)
+    if getter is None:  # torch < 2.5
+        return None
+    try:
+        return list(getter(str(path)))
+    except Exception:
+        return None
+
+
+def read_weights_only(path: str | Path, kind: str = "checkpoint", map_location: Any = "cpu") -> Any:
+    """``torch.load(path, weights_only=True)`` (tensors and plain values only) with every
+    failure as a :class:`DataFileError` naming the file: missing, truncated, not a torch file,
+    or referencing code (refused and named, never run; the error's ``globals`` lists them)."""
+    import torch
+
+    path = require_file(path, kind)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = _unsafe_globals(path)
+        what = f"the globals {found}" if found else f"code ({str(exc).splitlines()[0]})"
+        err = DataFileError(
+            path,
+            f"refused: it references {what}; only tensors and plain values are read "
+            "(torch.load(weights_only=True)), nothing of the file was run",
+            kind=kind,
+        )
+        err.globals = found or []  # type: ignore[attr-defined]
+        raise err from None
+    except Exception as exc:  # truncated zips, foreign files: many types
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        raise DataFileError(
+            path,
+            f"corrupt or truncated, cannot be read ({type(exc).__name__}: {first}); "
+            "delete it or use another one",
+            kind=kind,
+        ) from exc

@@ -83,6 +83,13 @@ class RunLogger:
                 f"has the columns {header}, this run writes {self.columns}",
                 kind="training log",
             )
+        broken = [r["step"] for r in rows if None in r or any(v is None for v in r.values())]
+        if broken:
+            raise DataFileError(
+                self.csv_path,
+                f"rows {broken[:5]} are incomplete or have extra values",
+                kind="training log",
+            )
         if [int(r["step"]) for r in rows] != list(range(1, step + 1)):
             raise DataFileError(
                 self.csv_path,

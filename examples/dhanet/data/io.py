@@ -59,11 +59,23 @@ def require_dir(path: Path, dataset: str, layout: str) -> Path:
     return path
 
 
+#: the last 12 bytes of every PNG: the empty IEND chunk and its CRC
+_PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
+
+
 def load_image(path: Path, index: int | str) -> np.ndarray:
     """Decode an RGB image file -> ``(H, W, 3)`` uint8 (PIL's decompression-bomb limit
-    applies: an image declaring more than twice ``Image.MAX_IMAGE_PIXELS`` is refused)."""
+    applies: an image declaring more than twice ``Image.MAX_IMAGE_PIXELS`` is refused; PNG
+    files are verified first, so a cut one is refused even when its pixels are complete)."""
     require_file(path, "image", index)
     try:
+        with Image.open(path) as img:
+            if img.format == "PNG":  # chunk CRCs and the end chunk: a cut PNG is refused
+                img.verify()
+                with open(path, "rb") as f:
+                    f.seek(max(0, path.stat().st_size - len(_PNG_END)))
+                    if f.read() != _PNG_END:
+                        raise OSError("the PNG does not end with its IEND chunk (truncated)")
         with Image.open(path) as img:
             out = np.array(img.convert("RGB"))
     except (

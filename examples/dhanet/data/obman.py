@@ -32,7 +32,14 @@ import numpy as np
 from torch.utils.data import Dataset
 
 from examples.dhanet.data.base import check_index
-from examples.dhanet.data.io import DataFileError, load_image, load_obj, load_pickle, require_dir
+from examples.dhanet.data.io import (
+    DataFileError,
+    MissingFileError,
+    load_image,
+    load_obj,
+    load_pickle,
+    require_dir,
+)
 from examples.dhanet.data.transforms import AugmentConfig, EpochAugmentMixin, RawSample, make_sample
 from examples.dhanet.files import ARRAY_PICKLE, MESH_PICKLE
 from examples.dhanet.shapes import sample_surface
@@ -188,6 +195,13 @@ class ObManDataset(EpochAugmentMixin, Dataset):
             )
             model = folder / "model_normalized.pkl"
             if not model.is_file():
+                if not (folder / "model_normalized.obj").is_file():
+                    raise MissingFileError(
+                        model,
+                        "no such file, nor model_normalized.obj beside it",
+                        kind="mesh pickle",
+                        sample=index,
+                    )
                 model = folder / "model_normalized.obj"
         else:
             obj_path = Path(str(_get(meta, "obj_path", meta_path, index)))

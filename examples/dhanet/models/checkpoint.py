@@ -12,7 +12,6 @@ array-reconstruction globals allowed, still without running code.
 from __future__ import annotations
 
 import os
-import pickle
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ import numpy as np
 import torch
 
 from ..files import DataFileError, require_file
+from ..files import read_weights_only as _read_weights_only
 from .dhanet import DHANet, DHANetConfig
 
 FORMAT = "dhanet-checkpoint"
@@ -73,28 +73,17 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> None:
         raise
 
 
-def _unsafe_globals(path: Path) -> list[str] | None:
-    getter = getattr(torch.serialization, "get_unsafe_globals_in_checkpoint", None)
-    if getter is None:  # torch < 2.5
-        return None
-    try:
-        return list(getter(str(path)))
-    except Exception:
-        return None
-
-
 def read_weights_only(
     path: str | Path, map_location: str | torch.device = "cpu", kind: str = "checkpoint"
 ) -> Any:
-    """``torch.load(path, weights_only=True)`` with every failure as a
-    :class:`~examples.dhanet.files.DataFileError` naming the file (missing, truncated,
-    not a torch file, or referencing code, which is refused and named, never run)."""
-    path = require_file(path, kind)
+    """:func:`examples.dhanet.files.read_weights_only`, recognising the version-1 format
+    (whose only globals are numpy's array reconstruction): its error gives the one-off
+    conversion command."""
     try:
-        return torch.load(path, map_location=map_location, weights_only=True)
-    except pickle.UnpicklingError as exc:
-        found = _unsafe_globals(path)
-        if found and set(found) <= _V1_GLOBALS:
+        return _read_weights_only(path, kind, map_location)
+    except DataFileError as err:
+        found = set(getattr(err, "globals", []))
+        if found and found <= _V1_GLOBALS:
             raise DataFileError(
                 path,
                 "written in the first checkpoint format (a numpy RNG state, which "
@@ -102,20 +91,7 @@ def read_weights_only(
                 f"`{CONVERT} {path}` (reads it without running code)",
                 kind=kind,
             ) from None
-        what = f"the globals {found}" if found else f"code ({exc})".splitlines()[0]
-        raise DataFileError(
-            path,
-            f"refused: it references {what}; checkpoints here hold tensors and plain values "
-            "only (torch.load(weights_only=True)), nothing of the file was run",
-            kind=kind,
-        ) from None
-    except Exception as exc:
-        raise DataFileError(
-            path,
-            f"corrupt or truncated, cannot be read ({type(exc).__name__}: "
-            f"{str(exc).splitlines()[0] if str(exc) else ''}); delete it or use another one",
-            kind=kind,
-        ) from exc
+        raise
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:

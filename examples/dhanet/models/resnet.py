@@ -130,33 +130,34 @@ def load_pretrained(model: ResNet18, path: str | Path, strict: bool = True) -> N
             present in both are loaded (shapes must still agree).
 
     Raises:
-        FileNotFoundError: ``path`` does not exist.
-        ValueError: the file is not a state dict, keys are missing/unexpected (listed), or a
-            tensor's shape differs (e.g. a ``width`` other than 64).
+        MissingFileError: ``path`` does not exist (a ``FileNotFoundError``).
+        DataFileError: the file is unreadable, references code (refused, not run), is not a
+            state dict, keys are missing/unexpected (listed), or a tensor's shape differs
+            (e.g. a ``width`` other than 64).
     """
+    from ..files import DataFileError, read_weights_only
+
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"path: no pretrained-weights file at {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise ValueError(f"path: could not read a torch state_dict from {path}: {exc}") from exc
+    kind = "pretrained weights"
+    state = read_weights_only(path, kind)
     if isinstance(state, dict):
         for key in ("state_dict", "model"):
             if key in state and isinstance(state[key], dict):
                 state = state[key]
     if not isinstance(state, dict) or not all(isinstance(v, Tensor) for v in state.values()):
-        raise ValueError(f"path: expected a dict of tensors (a state_dict) in {path}")
+        raise DataFileError(path, "expected a dict of tensors (a state_dict)", kind=kind)
     state = {k.removeprefix("module."): v for k, v in state.items()}
     own = model.state_dict()
     missing = sorted(set(own) - set(state))
     unexpected = sorted(set(state) - set(own))
     if strict and (missing or unexpected):
-        raise ValueError(
-            f"path: {path} is not a torchvision-format ResNet-18 state_dict: "
+        raise DataFileError(
+            path,
+            "not a torchvision-format ResNet-18 state_dict: "
             f"missing keys {missing[:8]}{' ...' if len(missing) > 8 else ''} ({len(missing)}), "
             f"unexpected keys {unexpected[:8]}{' ...' if len(unexpected) > 8 else ''} "
-            f"({len(unexpected)})"
+            f"({len(unexpected)})",
+            kind=kind,
         )
     bad = [
         f"{k}: file {tuple(state[k].shape)} vs model {tuple(own[k].shape)}"
@@ -164,5 +165,5 @@ def load_pretrained(model: ResNet18, path: str | Path, strict: bool = True) -> N
         if k in state and state[k].shape != own[k].shape
     ]
     if bad:
-        raise ValueError(f"path: shape mismatch loading {path} (width must be 64): {bad[:4]}")
+        raise DataFileError(path, f"shape mismatch (width must be 64): {bad[:4]}", kind=kind)
     model.load_state_dict({k: v for k, v in state.items() if k in own}, strict=False)
