@@ -164,7 +164,8 @@ def test_missing_and_corrupt_files_name_file_and_index(tmp_path: Path) -> None:
     model.unlink()
     with pytest.raises(
         MissingFileError,
-        match=r"sample 0: missing mesh pickle .*model_normalized\.pkl: no such file, nor model_normalized\.obj",
+        match=r"sample 0: missing mesh pickle .*model_normalized\.pkl: no such file, nor "
+        r"model_normalized\.obj",
     ):
         ds[0]
 
