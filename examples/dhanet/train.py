@@ -813,6 +813,12 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
         "gives HO-3D its ground-truth hand vertices",
     )
     parser.add_argument(
+        "--hand-hidden",
+        default=None,
+        help="comma-separated hidden sizes of the MANO-parameter MLP (default 2F,F/2 = "
+        "1024,256; obman_train's --hidden_neurons to load its model)",
+    )
+    parser.add_argument(
         "--atlas-linear",
         action="store_true",
         help="AtlasNet output 200 * conv (obman_train's, unbounded) instead of 200 * tanh(conv)",
@@ -926,6 +932,9 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
         learnable_curvature=args.learnable_curvature,
         mano=args.mano,
         atlas_tanh=not args.atlas_linear,
+        hand_hidden=tuple(int(h) for h in args.hand_hidden.split(","))
+        if args.hand_hidden
+        else None,
     ).as_dict()
     return TrainConfig(
         out=str(args.out),

@@ -501,8 +501,12 @@ class TestObmanTrainCheckpoint:
         bad = dict(shared, **{"module.mano_branch.left_skeleton_reg.weight": torch.eye(21)})
         with pytest.raises(ValueError, match="left_skeleton_reg"):
             map_obman_train_state_dict(bad, model)
-        with pytest.raises(ValueError, match="base_layer has 1 linear layers"):
-            map_obman_train_state_dict(obman_train_state_dict(gen, hidden=(256,)), model)
+        one_layer = obman_train_state_dict(gen, hidden=(256,))  # obman_train's default
+        with pytest.raises(ValueError, match=r"base_layer has 1 linear layers .*--hand-hidden 256"):
+            map_obman_train_state_dict(one_layer, model)
+        narrow = DHANet(DHANetConfig(variant="baseline", atlas_tanh=False, hand_hidden=(256,)))
+        mapped, _ = map_obman_train_state_dict(one_layer, narrow)
+        assert mapped["hand_head.mlp.0.weight"].shape == (256, 512)
         lacking = {k: v for k, v in shared.items() if "pose_reg" not in k}
         with pytest.raises(ValueError, match=r"lacks the weights of \['hand_head.pose"):
             map_obman_train_state_dict(lacking, model)

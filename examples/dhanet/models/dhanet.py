@@ -68,6 +68,9 @@ class DHANetConfig:
         atlas_tanh: AtlasNet's output is ``200 tanh(.)`` mm (bounded; the default here) or,
             with False, obman_train's ``200 (.)`` (``atlas_use_tanh=False``; needed to load
             its released weights).
+        hand_hidden: hidden sizes of the MANO-parameter MLP (None: ``(2F, F/2)``, 1024-256
+            at F = 512; obman_train's ``--hidden_neurons`` to load a model trained with
+            other sizes).
     """
 
     variant: str = "dhgc-ihgc-h"
@@ -85,6 +88,7 @@ class DHANetConfig:
     offset_scale: float = 10.0
     mano: str | None = None
     atlas_tanh: bool = True
+    hand_hidden: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
         if self.variant not in VARIANTS:
@@ -97,14 +101,21 @@ class DHANetConfig:
         for name in ("width", "k", "ncomps", "mesh_dim", "ihgc_dim"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name}: expected a positive integer, got {getattr(self, name)}")
+        if self.hand_hidden is not None:
+            object.__setattr__(self, "hand_hidden", tuple(int(h) for h in self.hand_hidden))
+            if not self.hand_hidden or min(self.hand_hidden) < 1:
+                raise ValueError(f"hand_hidden: expected positive sizes, got {self.hand_hidden}")
         if not self.curvature > 0:
             raise ValueError(
                 f"curvature: expected c > 0 (ball of curvature -c), got {self.curvature}"
             )
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain dict (stored in checkpoints)."""
-        return asdict(self)
+        """Plain dict (stored in checkpoints; tuples as lists)."""
+        d = asdict(self)
+        if d["hand_hidden"] is not None:
+            d["hand_hidden"] = list(d["hand_hidden"])
+        return d
 
 
 class DHANetOutput(NamedTuple):
@@ -247,7 +258,7 @@ class DHANet(nn.Module):
             assets = from_mano_pickle(cfg.mano)
         else:
             assets = load_bundled_hand("right")
-        self.hand_head = HandHead(feat, cfg.ncomps)
+        self.hand_head = HandHead(feat, cfg.ncomps, hidden=cfg.hand_hidden)
         self.hand_layer = HandLayer(assets, ncomps=cfg.ncomps, use_pca=True, flat_hand_mean=True)
         self.register_buffer(
             "joint_matrix", joint_vertex_matrix(self.hand_layer, assets), persistent=False

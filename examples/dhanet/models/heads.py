@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from typing import NamedTuple
 
 import torch
@@ -27,23 +28,31 @@ class HandHead(nn.Module):
         feat_dim: size F of the pooled image feature (512 for ResNet-18).
         ncomps: PCA pose coefficients (30 as in the baseline; pose has 3 + ncomps values).
         num_betas: shape coefficients (10).
+        hidden: the hidden layer sizes (default ``(2F, F/2)``; obman_train's
+            ``--hidden_neurons``, e.g. ``(256,)``, to load a model trained with them).
 
     Shapes:
         ``feat: (B, F)`` -> :class:`HandParams` ``pose (B, 3 + ncomps)``, ``betas (B, 10)``.
     """
 
-    def __init__(self, feat_dim: int = 512, ncomps: int = 30, num_betas: int = 10) -> None:
+    def __init__(
+        self,
+        feat_dim: int = 512,
+        ncomps: int = 30,
+        num_betas: int = 10,
+        hidden: tuple[int, ...] | None = None,
+    ) -> None:
         super().__init__()
         self.feat_dim = feat_dim
-        hidden = [2 * feat_dim, feat_dim // 2]
-        self.mlp = nn.Sequential(
-            nn.Linear(feat_dim, hidden[0]),
-            nn.ReLU(inplace=True),
-            nn.Linear(hidden[0], hidden[1]),
-            nn.ReLU(inplace=True),
-        )
-        self.pose = nn.Linear(hidden[1], 3 + ncomps)
-        self.betas = nn.Linear(hidden[1], num_betas)
+        sizes = [feat_dim, *(hidden or (2 * feat_dim, feat_dim // 2))]
+        if len(sizes) < 2 or min(sizes) < 1:
+            raise ValueError(f"hidden: expected positive layer sizes, got {hidden}")
+        layers: list[nn.Module] = []
+        for a, b in itertools.pairwise(sizes):
+            layers += [nn.Linear(a, b), nn.ReLU(inplace=True)]
+        self.mlp = nn.Sequential(*layers)
+        self.pose = nn.Linear(sizes[-1], 3 + ncomps)
+        self.betas = nn.Linear(sizes[-1], num_betas)
 
     def forward(self, feat: Tensor) -> HandParams:
         """``feat (B, F)`` -> pose ``(B, 3 + ncomps)`` and betas ``(B, 10)``."""

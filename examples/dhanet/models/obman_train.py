@@ -134,9 +134,11 @@ def map_obman_train_state_dict(
     )
     ours = _linear_indices(model.hand_head.mlp)
     if len(base_layers) != len(ours):
+        sizes = [int(sd[f"mano_branch.base_layer.{i}.weight"].shape[0]) for i in base_layers]
         raise ValueError(
             f"state_dict: mano_branch.base_layer has {len(base_layers)} linear layers "
-            f"(indices {base_layers}), the hand head {len(ours)} (hidden sizes 2F, F/2)"
+            f"(hidden sizes {sizes}), the hand head {len(ours)}; build the model with "
+            f"hand_hidden={tuple(sizes)} (--hand-hidden {','.join(map(str, sizes))})"
         )
     layer_map = dict(zip(base_layers, ours, strict=True))
     shared_encoder = not any(k.startswith("atlas_base_net.") for k in sd)
