@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from .evaluate import COLUMNS, format_table
+from .losses import LossWeights
 from .models import VARIANT_LABELS, VARIANTS, DHANetConfig
 from .models.checkpoint import load_checkpoint
 from .quick import (
@@ -104,7 +105,8 @@ def reused_baseline(root: Path, seed: int, args: argparse.Namespace) -> Path:
         state["model_config"] != want_model
         or got_stages != want_stages
         or state["train"]["seed"] != seed
-        or state["train"]["loss_weights"] != recipe_loss_weights(args).as_dict()
+        or LossWeights.from_dict(state["train"].get("loss_weights", {}))
+        != recipe_loss_weights(args)
     ):
         raise ValueError(
             f"baselines: {path} was trained with another configuration, schedule or seed "

@@ -22,16 +22,13 @@ from .train import prepare_image
 
 
 def load_image(path: str | Path, size: int = 256) -> np.ndarray:
-    """RGB image as float32 ``(size, size, 3)`` in [0, 1], centre-cropped to a square."""
+    """RGB image as float32 ``(size, size, 3)`` in [0, 1], centre-cropped to a square; a
+    missing or undecodable file raises :class:`~examples.dhanet.files.DataFileError`."""
     from PIL import Image
 
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"image: no file at {path}")
-    try:
-        img = Image.open(path).convert("RGB")
-    except Exception as exc:
-        raise ValueError(f"image: cannot read {path} as an image ({exc})") from exc
+    from .data.io import load_image as read_image
+
+    img = Image.fromarray(read_image(Path(path), "demo"))  # DataFileError naming the file
     w, h = img.size
     s = min(w, h)
     img = img.crop(((w - s) // 2, (h - s) // 2, (w - s) // 2 + s, (h - s) // 2 + s))

@@ -63,12 +63,15 @@ def count_frames(root: Path) -> int:
 def stored_wrist_angle(root: Path) -> float | None:
     """The wrist-rotation bound (degrees) the set under ``root`` was generated with (180 for
     sets written before the bound existed), or None when ``root`` holds no frame yet."""
-    from .data.io import load_pickle
+    from .data.io import DataFileError, load_pickle
 
     for split in ("train", "val", "test"):
         metas = sorted((root / split / "meta").glob("*.pkl"))
         if metas:
-            return float(load_pickle(metas[0], 0).get("max_wrist_angle_deg", 180.0))
+            meta = load_pickle(metas[0], 0)
+            if not isinstance(meta, dict):
+                raise DataFileError(metas[0], "expected a dict", kind="meta pickle", sample=0)
+            return float(meta.get("max_wrist_angle_deg", 180.0))
     return None
 
 

@@ -41,9 +41,10 @@ __all__ = [
 
 @dataclass
 class AugmentConfig:
-    """Training augmentations (baseline-style; defaults follow obman_train's scale of
-    jitter): crop-centre jitter as a fraction of the crop side, relative scale jitter, maximum
-    in-plane rotation (radians) and colour jitter strengths."""
+    """Training augmentations: crop-centre jitter as a fraction of the crop side, relative
+    scale jitter, maximum in-plane rotation (radians) and colour jitter strengths. The
+    defaults are milder than obman_train's (centre 0.2, scale 0.3, brightness / contrast /
+    saturation 0.5, hue 0.15, blur; see docs/dhanet.md, "Departures")."""
 
     center_jitter: float = 0.1
     scale_jitter: float = 0.1
