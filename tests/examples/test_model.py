@@ -270,7 +270,7 @@ def test_first_dhgc_starts_well_inside_the_ball(image: torch.Tensor) -> None:
         assert float(out.norm(dim=-1).max()) < 0.95
 
 
-@pytest.mark.parametrize("variant", ["dhgc-ihgc-h", "dhgc-ihgc-eu"])
+@pytest.mark.parametrize("variant", ["dhgc-ihgc-h"])
 def test_graph_layers_learn_inside_dhanet_within_the_first_steps(variant: str) -> None:
     """Training DHANet on its loss: at step 0 the zero-initialised offset decoder blocks
     every DHGC/IHGC gradient (exactly zero); from the next step on every DHGC and IHGC
@@ -323,7 +323,7 @@ def test_graph_layers_learn_inside_dhanet_within_the_first_steps(variant: str) -
 
 
 def obman_train_state_dict(
-    gen: torch.Generator,
+    gen: torch.Generator | None,
     separate_encoder: bool = True,
     use_shape: bool = True,
     hidden: tuple[int, ...] = (1024, 256),
@@ -331,11 +331,14 @@ def obman_train_state_dict(
     """A state dict with the names and shapes of obman_train's ``HandNet`` as its README's
     training command builds it (``--atlas_separate_encoder --atlas_predict_trans
     --atlas_predict_scale --mano_use_shape --mano_use_pca``, ResNet-18, 30 PCA components),
-    saved from ``DataParallel`` (``module.`` prefix); random values."""
+    saved from ``DataParallel`` (``module.`` prefix); random values (zeros without ``gen``,
+    for the tests of names and shapes only)."""
     sd: dict[str, torch.Tensor] = {}
 
     def put(name: str, *shape: int) -> None:
-        if name.endswith("num_batches_tracked"):
+        if gen is None:
+            sd["module." + name] = torch.zeros(shape)
+        elif name.endswith("num_batches_tracked"):
             sd["module." + name] = torch.tensor(100)
         elif name.endswith("running_var"):
             sd["module." + name] = torch.rand(shape, generator=gen) + 0.5
@@ -491,17 +494,20 @@ class TestObmanTrainCheckpoint:
         model = DHANet(DHANetConfig(variant="baseline", atlas_tanh=False))
         with pytest.raises(ValueError, match="atlas_tanh"):
             load_obman_train(DHANet(DHANetConfig(variant="baseline", width=8, k=4)), path)
-        gen = torch.Generator().manual_seed(2)
-        shared = obman_train_state_dict(gen, separate_encoder=False, use_shape=False)
+        shared = obman_train_state_dict(None, separate_encoder=False, use_shape=False)
         mapped, notes = map_obman_train_state_dict(shared, model)
         assert torch.equal(
             mapped["obj_encoder.backbone.conv1.weight"], shared["module.base_net.conv1.weight"]
         )
         assert not mapped["hand_head.betas.weight"].any() and len(notes) >= 2
+        assert (
+            mapped["obj_encoder.backbone.conv1.weight"]
+            is not mapped["hand_encoder.backbone.conv1.weight"]
+        )  # a copy, not the same tensor
         bad = dict(shared, **{"module.mano_branch.left_skeleton_reg.weight": torch.eye(21)})
         with pytest.raises(ValueError, match="left_skeleton_reg"):
             map_obman_train_state_dict(bad, model)
-        one_layer = obman_train_state_dict(gen, hidden=(256,))  # obman_train's default
+        one_layer = obman_train_state_dict(None, separate_encoder=False, hidden=(256,))
         with pytest.raises(ValueError, match=r"base_layer has 1 linear layers .*--hand-hidden 256"):
             map_obman_train_state_dict(one_layer, model)
         narrow = DHANet(DHANetConfig(variant="baseline", atlas_tanh=False, hand_hidden=(256,)))

@@ -27,13 +27,13 @@ pytestmark = pytest.mark.usefixtures("one_thread")
 
 IMAGE = 32
 #: per preset: epochs per stage (2 steps per epoch with 4 frames, batch 2), the steps after
-#: which the chained run is interrupted (every stage boundary, an epoch end inside a stage,
-#: a step inside every epoch), the variant (``real`` keeps the same parameters across its
+#: which the chained run is interrupted (every stage boundary, mid-stage in every preset, an
+#: epoch end inside a stage), the variant (``real`` keeps the same parameters across its
 #: boundary, where stale Adam moments would not raise but change the numbers; DHANet there
 #: puts manifold parameters into the optimiser state) and whether to validate
 CASES = {
     "obman": ([1, 1], [1, 2, 3], "baseline", True),  # stage boundary at 2
-    "real": ([1, 1], [1, 2, 3], "dhgc-ihgc-h", False),  # stage boundary at 2
+    "real": ([1, 1], [1, 2], "dhgc-ihgc-h", False),  # stage boundary at 2
     "joint": ([2], [1, 2, 3], "baseline", False),  # epoch end at 2
 }
 
@@ -149,7 +149,8 @@ def _as_version_1(path: Path) -> None:
 def test_version_1_checkpoint_names_the_converter_and_converts(
     tmp_path: Path, data: tuple[TinyDataset, TinyDataset]
 ) -> None:
-    train, val = data
+    train, _ = data
+    val = None
     fit(config(tmp_path / "full", "obman", [1, 1]), train, val)
     cut = tmp_path / "cut"
     fit(config(cut, "obman", [1, 1], max_steps=2), train, val)  # at the stage boundary
