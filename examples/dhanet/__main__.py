@@ -19,6 +19,11 @@ COMMANDS: list[tuple[str, str, str]] = [
     ("demo", "examples.dhanet.demo", "reconstruct one image to .obj meshes and a PNG"),
     ("ablation", "examples.dhanet.ablation", "five variants x seeds on the synthetic set"),
     ("visualize", "examples.dhanet.visualize", "mesh and image features in the disk / plane"),
+    (
+        "convert-checkpoint",
+        "examples.dhanet.convert",
+        "rewrite a first-release checkpoint in the current (weights-only) format",
+    ),
 ]
 
 
