@@ -27,7 +27,8 @@ import hypergeo
 from hypergeo.nn import DHGC, IHGC
 
 B, N, DIM, K = 8, 1024, 64, 16
-DEFAULT_THREADS = torch.get_num_threads()
+#: torch's default thread count (recorded by conftest.py before it sets the benchmarks' own)
+DEFAULT_THREADS = int(os.environ.get("HYPERGEO_TORCH_DEFAULT_THREADS", torch.get_num_threads()))
 ROUNDS = 7
 RESULTS: dict[str, dict[str, float]] = {}
 

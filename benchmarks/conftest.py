@@ -13,6 +13,8 @@ from collections import defaultdict
 import pytest
 import torch
 
+# torch's own default, before the override (bench_contention measures at it)
+os.environ.setdefault("HYPERGEO_TORCH_DEFAULT_THREADS", str(torch.get_num_threads()))
 torch.set_num_threads(int(os.environ.get("HYPERGEO_BENCH_THREADS", "1")))
 
 

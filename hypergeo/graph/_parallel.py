@@ -11,6 +11,13 @@ shares its core with another process simply takes fewer blocks.
 Only on the CPU with the OpenMP backend, where ``torch.set_num_threads`` called in a thread
 sets that thread's own OpenMP and MKL thread counts; elsewhere (and with one thread, or one
 block) the blocks run in order on the calling thread, as before.
+
+A side effect, measured and documented in docs/performance.md: once the pool's threads have
+run, the process holds more OpenMP threads than CPUs, and GNU OpenMP (libgomp, torch's
+runtime on Linux) then spins only briefly before sleeping while it waits (its "throttled"
+spin count). That makes every torch operation of the process, not only the search, robust
+to a busy core (``cdist + topk`` measured 1.0x instead of 1.8-2.3x), with no loss on an idle
+machine; ``GOMP_SPINCOUNT=1000`` or ``OMP_WAIT_POLICY=PASSIVE`` give the same without it.
 """
 
 from __future__ import annotations
