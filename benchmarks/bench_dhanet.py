@@ -9,6 +9,14 @@ and of each hyperbolic variant to its Euclidean twin (the cost of the geometry a
 rounds after a warm-up; on a shared machine compare the two ratios. Two sizes:
 ``cpu`` (width 16, 128x128, batch 8: what the quick run trains) and ``paper`` (ResNet-18,
 256x256, batch 4: the paper's network, a small batch to fit the benchmark's time).
+
+Two states of the weights: ``init`` (as built: the refiners' last layers are zero and every
+Möbius bias is the origin, so the hyperbolic features sit well inside the ball and the
+midpoint takes its fast path) and ``trained`` (the DHANet variants at paper size with the
+refiners' weights scaled up and their Möbius biases moved to radius 0.99999, so that the
+points DHGC aggregates reach radius >= 0.99 (checked; in fact beyond the midpoint's
+fast-path radius, so the kernels take their exact paths: the worst case of a trained
+model). The ratio table compares each state with the baseline.
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ from typing import Any
 import pytest
 import torch
 
+import hypergeo
 from examples.dhanet.data import collate
 from examples.dhanet.data.tiny import TinyDataset
 from examples.dhanet.losses import dhanet_loss
@@ -29,7 +38,44 @@ SIZES = {
     "paper": {"width": 64, "image": 256, "batch": 4, "k": 16},
 }
 VARIANTS = ("baseline", "dhgc-eu", "dhgc-h", "dhgc-ihgc-eu", "dhgc-ihgc-h")
+TRAINED = ("dhgc-ihgc-eu", "dhgc-ihgc-h")  # the away-from-init state, paper size
 STATS: dict[tuple[str, str], tuple[float, float]] = {}  # (min, median) seconds
+
+
+def away_from_init(model: DHANet, image: torch.Tensor) -> float:
+    """Scale the refiners' weights up (x4, Möbius x8), put their Möbius biases at radius
+    0.99999, and return the largest ``sqrt(c)|x|`` of the points DHGC aggregates (its Möbius
+    layer's outputs) on ``image``: beyond the midpoint's fast-path radius (0.99996 in
+    float32), so the step takes the exact kernels."""
+    g = torch.Generator().manual_seed(1)
+    radii: list[float] = []
+    hooks = []
+    with torch.no_grad():
+        for refine in (model.hand_refine, model.obj_refine):
+            if refine is None:
+                continue
+            for m in refine.modules():
+                if isinstance(m, torch.nn.Linear | torch.nn.Conv1d):
+                    m.weight.mul_(4.0)
+                    if m.weight.abs().max() == 0:  # the zero-initialised offset layers
+                        m.weight.normal_(0.0, 0.05, generator=g)
+                if isinstance(m, hypergeo.nn.MobiusLinear):
+                    m.weight.mul_(8.0)
+                    if m.bias is not None and not m.manifold.is_flat:
+                        v = torch.randn(m.bias.shape, generator=g)
+                        r = 0.99999 / float(m.manifold.c.sqrt())
+                        m.bias.copy_(v / v.norm() * r)
+                if isinstance(m, hypergeo.nn.DHGC) and not m.manifold.is_flat:
+                    s = float(m.manifold.c.sqrt())
+                    hooks.append(
+                        m.linear.register_forward_hook(
+                            lambda mod, i, out, s=s: radii.append(float(out.norm(dim=-1).max()) * s)
+                        )
+                    )
+        model(image)
+    for h in hooks:
+        h.remove()
+    return max(radii, default=0.0)
 
 
 def _batch(size: dict[str, int]) -> dict[str, Any]:
@@ -37,14 +83,23 @@ def _batch(size: dict[str, int]) -> dict[str, Any]:
     return collate([ds[i] for i in range(size["batch"])])
 
 
-@pytest.mark.parametrize("size", list(SIZES))
-@pytest.mark.parametrize("variant", VARIANTS)
-def test_train_step(benchmark: Any, variant: str, size: str) -> None:
+CASES = [(v, size, "init") for size in SIZES for v in VARIANTS] + [
+    (v, "paper", "trained") for v in TRAINED
+]
+
+
+@pytest.mark.parametrize(("variant", "size", "state"), CASES)
+def test_train_step(benchmark: Any, variant: str, size: str, state: str) -> None:
     s = SIZES[size]
     torch.manual_seed(0)
     model = DHANet(DHANetConfig(variant=variant, width=s["width"], k=s["k"])).train()
     opt = make_optimizer(model, 1e-4)
     batch = _batch(s)
+    if state == "trained":
+        radius = away_from_init(model, batch["image"])
+        benchmark.extra_info["dhgc_max_radius"] = radius
+        assert variant.endswith("eu") or radius >= 0.99, radius
+        variant = f"{variant} (trained)"
 
     def step() -> float:
         loss, _ = dhanet_loss(model(batch["image"]), batch)
@@ -54,6 +109,7 @@ def test_train_step(benchmark: Any, variant: str, size: str) -> None:
         return float(loss.detach())
 
     benchmark.group = f"train step, {size}: width {s['width']}, {s['image']}px, B={s['batch']}"
+    benchmark.extra_info["state"] = state
     benchmark.pedantic(step, rounds=5, iterations=1, warmup_rounds=1)
     if benchmark.stats is not None:
         st = benchmark.stats.stats
@@ -78,7 +134,9 @@ def test_ratio_to_baseline(benchmark: Any) -> None:
         return f"{a[1] / b[1]:.2f}x / {a[0] / b[0]:.2f}x" if b else ""
 
     for (size, variant), st in sorted(STATS.items()):
-        twin = STATS.get((size, variant[:-1] + "eu")) if variant.endswith("-h") else None
+        h_variant = variant.replace(" (trained)", "")
+        twin_name = h_variant[:-1] + "eu" + variant[len(h_variant) :]
+        twin = STATS.get((size, twin_name)) if h_variant.endswith("-h") else None
         ms = 1000 * st[1] / SIZES[size]["batch"]
         lines.append(
             f"| {size} | {variant} | {ms:.1f} | {ratio(st, STATS.get((size, 'baseline')))} "
