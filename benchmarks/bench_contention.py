@@ -21,12 +21,14 @@ from collections.abc import Callable
 
 import pytest
 import torch
+from report import write_lines
 
 import hypergeo
 from hypergeo.nn import DHGC, IHGC
 
 B, N, DIM, K = 8, 1024, 64, 16
-DEFAULT_THREADS = torch.get_num_threads()
+#: torch's default thread count (recorded by conftest.py before it sets the benchmarks' own)
+DEFAULT_THREADS = int(os.environ.get("HYPERGEO_TORCH_DEFAULT_THREADS", torch.get_num_threads()))
 ROUNDS = 7
 RESULTS: dict[str, dict[str, float]] = {}
 
@@ -117,8 +119,4 @@ def _table(pytestconfig: pytest.Config):
             f"| {name} | {r['idle_1']:.1f} | {r['busy_default']:.1f} | "
             f"{r['busy_default'] / r['idle_1']:.2f}x |"
         )
-    tr = pytestconfig.pluginmanager.get_plugin("terminalreporter")
-    capman = pytestconfig.pluginmanager.getplugin("capturemanager")
-    with capman.global_and_fixture_disabled():
-        for line in lines:
-            tr.write_line(line)
+    write_lines(pytestconfig, lines)
