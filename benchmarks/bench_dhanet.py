@@ -4,8 +4,9 @@ Run: ``python -m pytest benchmarks/bench_dhanet.py --benchmark-enable -q -s`` (o
 thread unless ``HYPERGEO_BENCH_THREADS`` says otherwise, see ``conftest.py``). Each
 benchmark times one full training step (forward, the paper's losses, backward,
 RiemannianAdam step) on a fixed batch; the last test prints the ratio of every variant's
-median (and minimum) step to the baseline's at the same size (target for DHANet: <= 1.3x)
-and of each hyperbolic variant to its Euclidean twin (the cost of the geometry alone). Five
+median (and minimum) step to the baseline's at the same size (target for DHANet: <= 1.3x),
+of each hyperbolic variant to its Euclidean twin (the cost of the geometry alone) and of
+each hyperboloid variant (``-l``, ``hypergeo.Lorentz``) to its ball twin (``-h``). Five
 rounds after a warm-up; on a shared machine compare the two ratios. Two sizes:
 ``cpu`` (width 16, 128x128, batch 8: what the quick run trains) and ``paper`` (ResNet-18,
 256x256, batch 4: the paper's network, a small batch to fit the benchmark's time).
@@ -37,16 +38,17 @@ SIZES = {
     "cpu": {"width": 16, "image": 128, "batch": 8, "k": 8},
     "paper": {"width": 64, "image": 256, "batch": 4, "k": 16},
 }
-VARIANTS = ("baseline", "dhgc-eu", "dhgc-h", "dhgc-ihgc-eu", "dhgc-ihgc-h")
-TRAINED = ("dhgc-ihgc-eu", "dhgc-ihgc-h")  # the away-from-init state, paper size
+VARIANTS = ("baseline", "dhgc-eu", "dhgc-h", "dhgc-l", "dhgc-ihgc-eu", "dhgc-ihgc-h", "dhgc-ihgc-l")
+TRAINED = ("dhgc-ihgc-eu", "dhgc-ihgc-h", "dhgc-ihgc-l")  # away from init, paper size
 STATS: dict[tuple[str, str], tuple[float, float]] = {}  # (min, median) seconds
 
 
 def away_from_init(model: DHANet, image: torch.Tensor) -> float:
     """Scale the refiners' weights up (x4, Möbius x8), put their Möbius biases at radius
-    0.99999, and return the largest ``sqrt(c)|x|`` of the points DHGC aggregates (its Möbius
-    layer's outputs) on ``image``: beyond the midpoint's fast-path radius (0.99996 in
-    float32), so the step takes the exact kernels."""
+    0.99999 (on the hyperboloid: the same points, converted), and return the largest
+    ``sqrt(c)|x|`` of the points DHGC aggregates (its Möbius layer's outputs, read on the
+    ball) on ``image``: beyond the ball midpoint's fast-path radius (0.99996 in float32), so
+    the step takes the exact kernels."""
     g = torch.Generator().manual_seed(1)
     radii: list[float] = []
     hooks = []
@@ -59,17 +61,22 @@ def away_from_init(model: DHANet, image: torch.Tensor) -> float:
                     m.weight.mul_(4.0)
                     if m.weight.abs().max() == 0:  # the zero-initialised offset layers
                         m.weight.normal_(0.0, 0.05, generator=g)
+                M = getattr(m, "manifold", None)
+                to_ball = getattr(M, "to_ball", lambda x: x)  # the hyperboloid's points
                 if isinstance(m, hypergeo.nn.MobiusLinear):
                     m.weight.mul_(8.0)
-                    if m.bias is not None and not m.manifold.is_flat:
-                        v = torch.randn(m.bias.shape, generator=g)
-                        r = 0.99999 / float(m.manifold.c.sqrt())
-                        m.bias.copy_(v / v.norm() * r)
-                if isinstance(m, hypergeo.nn.DHGC) and not m.manifold.is_flat:
-                    s = float(m.manifold.c.sqrt())
+                    if m.bias is not None and not M.is_flat:
+                        v = torch.randn(m.out_features, generator=g)
+                        r = 0.99999 / float(M.c.sqrt())
+                        b = v / v.norm() * r
+                        m.bias.copy_(M.from_ball(b) if hasattr(M, "from_ball") else b)
+                if isinstance(m, hypergeo.nn.DHGC) and not M.is_flat:
+                    s = float(M.c.sqrt())
                     hooks.append(
                         m.linear.register_forward_hook(
-                            lambda mod, i, out, s=s: radii.append(float(out.norm(dim=-1).max()) * s)
+                            lambda mod, i, out, s=s, tb=to_ball: radii.append(
+                                float(tb(out).norm(dim=-1).max()) * s
+                            )
                         )
                     )
         model(image)
@@ -126,8 +133,8 @@ def test_ratio_to_baseline(benchmark: Any) -> None:
     lines = [
         "",
         "| size | variant | ms / image (median) | ratio to baseline (median / min) "
-        "| H / EU (median / min) |",
-        "|---|---|---|---|---|",
+        "| H / EU (median / min) | L / H (median / min) |",
+        "|---|---|---|---|---|---|",
     ]
 
     def ratio(a: tuple[float, float], b: tuple[float, float] | None) -> str:
@@ -136,10 +143,13 @@ def test_ratio_to_baseline(benchmark: Any) -> None:
     for (size, variant), st in sorted(STATS.items()):
         h_variant = variant.replace(" (trained)", "")
         twin_name = h_variant[:-1] + "eu" + variant[len(h_variant) :]
-        twin = STATS.get((size, twin_name)) if h_variant.endswith("-h") else None
+        hyperbolic = h_variant.endswith(("-h", "-l"))
+        twin = STATS.get((size, twin_name)) if hyperbolic else None
+        ball = h_variant[:-1] + "h" + variant[len(h_variant) :]
+        ball_twin = STATS.get((size, ball)) if h_variant.endswith("-l") else None
         ms = 1000 * st[1] / SIZES[size]["batch"]
         lines.append(
             f"| {size} | {variant} | {ms:.1f} | {ratio(st, STATS.get((size, 'baseline')))} "
-            f"| {ratio(st, twin)} |"
+            f"| {ratio(st, twin)} | {ratio(st, ball_twin)} |"
         )
     print("\n".join(lines))

@@ -1,8 +1,9 @@
 """``python -m examples.dhanet ablation``: the paper's ablation (Table 4) on the synthetic set.
 
-Five variants (baseline, +DHGC (EU), +DHGC+IHGC (EU), +DHGC (H), +DHGC+IHGC (H)) x several
-seeds with ``quick``'s recipe: per seed the baseline is trained once, then every variant,
-the baseline included, is fine-tuned from it with the same schedule (so all rows have seen
+Six variants (baseline, +DHGC (EU), +DHGC+IHGC (EU), +DHGC (H), +DHGC+IHGC (H), and
++DHGC+IHGC (L): DHANet on the hyperboloid instead of the ball) x several seeds with
+``quick``'s recipe: per seed the baseline is trained once, then every variant, the baseline
+included, is fine-tuned from it with the same schedule (so all rows have seen
 the same steps and differ only in their modules, the refiners starting as the identity);
 the mean and the standard deviation over seeds of each metric go to ``docs/results.md``
 (section ``## Ablation``) with the exact command and the hardware, plus the per-seed values,
@@ -40,7 +41,7 @@ from .quick import (
 )
 from .train import schedule, stage_dicts
 
-ORDER = ("baseline", "dhgc-eu", "dhgc-ihgc-eu", "dhgc-h", "dhgc-ihgc-h")
+ORDER = ("baseline", "dhgc-eu", "dhgc-ihgc-eu", "dhgc-h", "dhgc-ihgc-h", "dhgc-ihgc-l")
 
 
 def hardware() -> str:

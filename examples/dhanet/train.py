@@ -46,7 +46,7 @@ import hypergeo
 from .files import DataFileError
 from .losses import LossWeights, describe_terms, dhanet_loss, target_coverage, term_names
 from .metrics import chamfer_distance, mean_joint_error
-from .models import VARIANTS, DHANet, DHANetConfig, load_pretrained
+from .models import MANIFOLDS, VARIANTS, DHANet, DHANetConfig, load_pretrained, on_manifold
 from .models.checkpoint import load_checkpoint, save_checkpoint
 from .train_log import RunLogger
 from .train_state import TrainState, rng_state, seed_everything, set_rng_state
@@ -787,6 +787,14 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
         help="ablation variant (dhgc-ihgc-h = DHANet)",
     )
     parser.add_argument(
+        "--manifold",
+        choices=MANIFOLDS,
+        default="ball",
+        help="model of hyperbolic space of the hyperbolic variants: the Poincaré ball (the "
+        "paper's) or the hyperboloid (lorentz: dhgc-ihgc-h runs as dhgc-ihgc-l); the "
+        "baseline and the Euclidean variants are unchanged",
+    )
+    parser.add_argument(
         "--width",
         type=int,
         default=64,
@@ -925,7 +933,7 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     epochs = [int(e) for e in args.epochs.split(",")] if args.epochs else None
     stages = schedule(args.schedule, epochs, args.lr, args.decay, args.warmup_steps)
     model = DHANetConfig(
-        variant=args.variant,
+        variant=on_manifold(args.variant, args.manifold),
         width=args.width,
         k=args.k,
         curvature=args.curvature,

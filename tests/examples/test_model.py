@@ -23,6 +23,7 @@ from examples.dhanet.models import (
     ResNet18,
     VectorHead,
     load_pretrained,
+    on_manifold,
 )
 from examples.dhanet.train import make_optimizer
 
@@ -187,9 +188,38 @@ def test_variant_forward_backward(variant: str, image: torch.Tensor) -> None:
         assert model.hand_refine is not None
         dec = model.hand_refine.decoder.out
         assert dec.weight.grad.abs().sum() > 0  # the zero last layer itself learns first
-        space = "Euclidean" if variant.endswith("eu") else "PoincareBall"
+        space = {"eu": "Euclidean", "h": "PoincareBall", "l": "Lorentz"}[variant.split("-")[-1]]
         assert type(model.hand_refine.manifold).__name__ == space
         assert (model.hand_refine.ihgc is not None) == ("ihgc" in variant)
+
+
+def test_the_hyperboloid_variant_is_the_ball_variant_read_in_another_model(
+    image: torch.Tensor,
+) -> None:
+    """``dhgc-l`` starts from the same points as ``dhgc-h`` and, at the same weights (away
+    from init), computes the same refinement; ``--manifold lorentz`` maps every variant."""
+    outs = {}
+    for variant in ("dhgc-h", "dhgc-l"):
+        torch.manual_seed(0)
+        model = DHANet(DHANetConfig(variant=variant, **SMALL)).eval()
+        g = torch.Generator().manual_seed(3)
+        with torch.no_grad():
+            for m in model.modules():
+                if isinstance(m, torch.nn.Linear | torch.nn.Conv1d):
+                    m.weight.normal_(0.0, 0.2, generator=g)
+            outs[variant] = model(image)
+    refined = outs["dhgc-h"].hand_verts
+    assert not torch.allclose(refined, outs["dhgc-h"].hand_verts_init)  # the refiner acts
+    torch.testing.assert_close(outs["dhgc-l"].hand_verts, refined, rtol=1e-4, atol=1e-3)
+    torch.testing.assert_close(
+        outs["dhgc-l"].obj_verts, outs["dhgc-h"].obj_verts, rtol=1e-4, atol=1e-3
+    )
+    assert [on_manifold(v, "lorentz") for v in sorted(VARIANTS)] == [
+        "baseline", "dhgc-eu", "dhgc-l", "dhgc-ihgc-eu", "dhgc-ihgc-l", "dhgc-ihgc-l", "dhgc-l",
+    ]  # fmt: skip
+    assert on_manifold("dhgc-ihgc-l", "ball") == "dhgc-ihgc-h"
+    with pytest.raises(ValueError, match="manifold"):
+        on_manifold("dhgc-h", "klein")
 
 
 def test_refined_joints_follow_vertices(image: torch.Tensor) -> None:

@@ -205,7 +205,8 @@ def test_ablation_command_writes_mean_and_spread_per_variant(
     args_list = [
         *("--data", str(data), "--out", str(tmp_path / "abl"), "--results", str(results_md)),
         *("--num", "10", "--epochs", "1", "--batch-size", "4", "--warmup-steps", "1"),
-        *("--refine-frames", "0", "--seeds", "0,1", "--variants", "baseline,dhgc-h"),
+        *("--refine-frames", "0", "--seeds", "0,1"),
+        *("--variants", "baseline,dhgc-h,dhgc-ihgc-l"),
         "--no-progress",
     ]
     args = parser.parse_args(args_list)
@@ -214,11 +215,12 @@ def test_ablation_command_writes_mean_and_spread_per_variant(
         results = ablation.run(args)
     finally:
         torch.set_num_threads(before)
-    assert sorted(results) == ["baseline", "dhgc-h"]
+    assert sorted(results) == ["baseline", "dhgc-h", "dhgc-ihgc-l"]
     assert [r["seed"] for r in results["dhgc-h"]] == [0, 1]
     text = results_md.read_text()
     assert "## Ablation" in text and "Hardware:" in text and "Command:" in text
     assert "Baseline+1(H)" in text and "±" in text and "mean training hand" in text
+    assert "Baseline+1+2(L)" in text  # DHANet on the hyperboloid: its own row
     # every row was fine-tuned from its seed's trained baseline
     for seed in (0, 1):
         state = load_checkpoint(tmp_path / "abl" / f"seed{seed}" / "dhgc-h" / "best.pt")

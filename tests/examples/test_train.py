@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 
+import hypergeo
 from examples.dhanet.data import collate
 from examples.dhanet.data.tiny import TinyDataset
 from examples.dhanet.files import DataFileError
@@ -43,7 +44,7 @@ def make_config(out: Path, variant: str = "dhgc-ihgc-h", **kw: Any) -> TrainConf
     return TrainConfig(**base)
 
 
-@pytest.mark.parametrize("variant", ["baseline", "dhgc-ihgc-h"])
+@pytest.mark.parametrize("variant", ["baseline", "dhgc-ihgc-h", "dhgc-ihgc-l"])
 def test_one_step_lowers_the_loss(variant: str) -> None:
     torch.manual_seed(0)
     batch = collate([TinyDataset(4)[i] for i in range(4)])
@@ -232,3 +233,24 @@ def test_cached_dataset_reads_each_sample_once() -> None:
     aug.augment = True  # type: ignore[attr-defined]
     with pytest.raises(ValueError, match="augmentation"):
         CachedDataset(aug)
+
+
+def test_manifold_flag_builds_the_hyperbolic_variants_on_the_hyperboloid(tmp_path: Path) -> None:
+    import argparse
+
+    from examples.dhanet import train
+
+    parser = argparse.ArgumentParser()
+    train.add_arguments(parser)
+    base = ["--data", str(tmp_path), "--out", str(tmp_path / "run")]
+    for variant, manifold, want in [
+        ("dhgc-ihgc-h", "lorentz", "dhgc-ihgc-l"),
+        ("dhgc-h", "lorentz", "dhgc-l"),
+        ("dhgc-eu", "lorentz", "dhgc-eu"),
+        ("baseline", "lorentz", "baseline"),
+        ("dhgc-ihgc-h", "ball", "dhgc-ihgc-h"),
+    ]:
+        args = parser.parse_args([*base, "--variant", variant, "--manifold", manifold])
+        assert train.config_from_args(args).model["variant"] == want
+    model = DHANet(DHANetConfig(variant="dhgc-ihgc-l", **SMALL))
+    assert isinstance(model.hand_refine.manifold, hypergeo.Lorentz)

@@ -1,13 +1,22 @@
 """DHANet's networks: ResNet-18 encoders, MANO/AtlasNet decoders, heads, the refiners."""
 
 from .atlasnet import AtlasNetDecoder
-from .dhanet import VARIANT_LABELS, VARIANTS, DHANet, DHANetConfig, DHANetOutput
+from .dhanet import (
+    MANIFOLDS,
+    VARIANT_LABELS,
+    VARIANTS,
+    DHANet,
+    DHANetConfig,
+    DHANetOutput,
+    on_manifold,
+)
 from .encoder import EncoderFeatures, ImageEncoder
 from .heads import HandHead, HandParams, VectorHead
 from .refine import OffsetDecoder
 from .resnet import ResNet18, ResNetFeatures, load_pretrained
 
 __all__ = [
+    "MANIFOLDS",
     "VARIANTS",
     "VARIANT_LABELS",
     "AtlasNetDecoder",
@@ -23,4 +32,5 @@ __all__ = [
     "ResNetFeatures",
     "VectorHead",
     "load_pretrained",
+    "on_manifold",
 ]

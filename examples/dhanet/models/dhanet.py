@@ -3,7 +3,9 @@
 Variants (the paper's ablation table, Table 4): ``baseline`` (Hasson et al. 2019),
 ``dhgc-eu`` (+DHGC, Euclidean), ``dhgc-ihgc-eu`` (+DHGC+IHGC, Euclidean), ``dhgc-h``
 (+DHGC, hyperbolic), ``dhgc-ihgc-h`` (+DHGC+IHGC, hyperbolic = DHANet). The Euclidean
-variants are the very same layers built with ``manifold=hypergeo.Euclidean()``.
+variants are the very same layers built with ``manifold=hypergeo.Euclidean()``; ``dhgc-l``
+and ``dhgc-ihgc-l`` are the hyperbolic ones on the hyperboloid (``hypergeo.Lorentz``, the
+same space in another model: ``train --manifold lorentz``).
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ VARIANTS: dict[str, tuple[bool, bool, str | None]] = {
     "dhgc-ihgc-eu": (True, True, "eu"),
     "dhgc-h": (True, False, "h"),
     "dhgc-ihgc-h": (True, True, "h"),
+    "dhgc-l": (True, False, "l"),
+    "dhgc-ihgc-l": (True, True, "l"),
 }
 #: the paper's row labels of the ablation table
 VARIANT_LABELS = {
@@ -38,7 +42,25 @@ VARIANT_LABELS = {
     "dhgc-ihgc-eu": "Baseline+1+2(EU)",
     "dhgc-h": "Baseline+1(H)",
     "dhgc-ihgc-h": "Baseline+1+2(H)",
+    "dhgc-l": "Baseline+1(L)",
+    "dhgc-ihgc-l": "Baseline+1+2(L)",
 }
+#: the models of hyperbolic space the hyperbolic variants can be built on
+MANIFOLDS = ("ball", "lorentz")
+
+
+def on_manifold(variant: str, manifold: str) -> str:
+    """The variant ``variant`` with its hyperbolic layers on ``manifold`` (``"ball"``: the
+    Poincaré ball, the paper's; ``"lorentz"``: the hyperboloid): ``dhgc-ihgc-h`` <->
+    ``dhgc-ihgc-l``, ``dhgc-h`` <-> ``dhgc-l``; the baseline and the Euclidean variants are
+    returned unchanged (every variant runs with either)."""
+    if manifold not in MANIFOLDS:
+        raise ValueError(f"manifold: expected one of {MANIFOLDS}, got {manifold!r}")
+    if VARIANTS.get(variant, (None, None, None))[2] not in ("h", "l"):
+        return variant
+    return variant[:-1] + ("l" if manifold == "lorentz" else "h")
+
+
 STAGES = ("joint", "object", "hand")
 
 
@@ -51,7 +73,8 @@ class DHANetConfig:
         width: ResNet width (64 = ResNet-18 with the 512-d global feature); CPU runs use 16.
         k: neighbourhood size of DHGC and IHGC (must not exceed the vertex count nor the
             pixel count of the deep maps, 8x8 = 64 at 256x256).
-        curvature: ``c`` of the hyperbolic variants (the ball of curvature ``-c``).
+        curvature: ``c`` of the hyperbolic variants (the ball, or the hyperboloid, of
+            curvature ``-c``).
         learnable_curvature: learn ``c`` (one per branch).
         ncomps: MANO PCA pose components (30).
         mesh_dim: DHGC output size (64: 778x64 and 642x64 mesh features).
@@ -175,16 +198,26 @@ class MeshRefiner(nn.Module):
         g = \\mathrm{IHGC}(h, F_{s}, F_{d}, F_{d'}) \\text{ or } \\log_0(h), \\quad
         v' = v + \\mathrm{OffsetDecoder}(g, f, v)
 
+    On the hyperboloid (``space="l"``) the vertices enter as ``exp_0(2 v / r_g)`` and
+    leave as ``log_0(h) / 2`` (:meth:`~hypergeo.Manifold.expmap0_features`): the tangent
+    features at the hyperboloid's origin are twice the ball's for the same point (the ball's
+    metric there is ``4 g^E``), so both models start from the same points and, at the same
+    weights, the DHGC-only variants compute the same function (the IHGC's attention reads
+    tangent features and is the same construction, not the same function).
+
     Shapes:
         ``verts (B, N, 3)`` mm, ``feat (B, F)``, maps ``(B, C, H, W)`` -> ``(B, N, 3)`` mm.
     """
 
     def __init__(self, cfg: DHANetConfig, feat_dim: int, use_ihgc: bool, space: str) -> None:
         super().__init__()
+        self.feature_scale = 2.0 if space == "l" else 1.0
         if space == "h":
             self.manifold: nn.Module = hypergeo.PoincareBall(
                 c=cfg.curvature, learnable=cfg.learnable_curvature
             )
+        elif space == "l":
+            self.manifold = hypergeo.Lorentz(c=cfg.curvature, learnable=cfg.learnable_curvature)
         else:
             self.manifold = hypergeo.Euclidean()
         self.graph_scale = cfg.graph_scale
@@ -214,12 +247,15 @@ class MeshRefiner(nn.Module):
         deep_other: Tensor | None = None,
     ) -> Tensor:
         """Refined vertices ``(B, N, 3)`` mm from the initial ``verts (B, N, 3)`` mm."""
-        x = self.manifold.expmap0(verts / self.graph_scale)
+        fs = self.feature_scale
+        x = self.manifold.expmap0_features(verts * (fs / self.graph_scale))
         h = self.dhgc2(self.dhgc1(x))
         if self.ihgc is not None:
             g = self.ihgc(h, shallow, deep_self, deep_other)
         else:
-            g = self.manifold.logmap0(h)
+            g = self.manifold.logmap0_features(h)
+            if fs != 1.0:
+                g = g / fs
         refined, _ = self.decoder(verts, g, feat)
         return refined
 
