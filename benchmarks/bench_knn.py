@@ -14,6 +14,8 @@ N in {2048, 8192, 30000} points (D=64, k=16). Methods, all forward without autog
 same points of the unit ball:
 
 - ``hypergeo``: ``hypergeo.knn(x, k, manifold=PoincareBall())`` (exact geodesic kNN);
+- ``lorentz``: ``hypergeo.knn(xl, k, manifold=Lorentz())`` on the same points on the
+  hyperboloid (``xl = Lorentz().from_ball(x)``, ``D + 1`` coordinates; same neighbours);
 - ``euclidean``: ``torch.cdist(x, x).topk(k, largest=False)`` (the Euclidean baseline);
 - ``geoopt``: ``geoopt.PoincareBall().dist(x[..., :, None, :], x[..., None, :, :])`` then
   ``topk`` (skipped where its ``(B, N, N, D)`` broadcast needs more than 6 GiB).
@@ -38,7 +40,7 @@ import hypergeo
 DHANET = [(8, 778, d, k) for d in (3, 64) for k in (16, 20)]
 LARGE = [(1, n, 64, 16) for n in (2048, 8192, 30000)]
 CASES = DHANET + LARGE
-METHODS = ("hypergeo", "euclidean", "geoopt")
+METHODS = ("hypergeo", "lorentz", "euclidean", "geoopt")
 #: geoopt's broadcast holds several (B, N, N, D) float32 tensors; skip it above this size.
 GEOOPT_MAX_BYTES = 6 * 2**30
 
@@ -58,10 +60,12 @@ if {threads}:
 torch.manual_seed(0)
 B, N, D, k = {case}
 x = hypergeo.PoincareBall().expmap0(0.5 * torch.randn(B, N, D))
+xl = hypergeo.Lorentz().from_ball(x)
 """
 
 CALLS = {
     "hypergeo": "hypergeo.knn(x, k, manifold=hypergeo.PoincareBall())",
+    "lorentz": "hypergeo.knn(xl, k, manifold=hypergeo.Lorentz())",
     "euclidean": "torch.cdist(x, x).topk(k, dim=-1, largest=False)",
     "geoopt": (
         "torch.topk(__import__('geoopt').PoincareBall()"
@@ -83,8 +87,8 @@ def skip_reason(case: tuple[int, int, int, int], method: str) -> str | None:
     return None
 
 
-def run(method: str, x: torch.Tensor, k: int):
-    scope = {"torch": torch, "hypergeo": hypergeo, "x": x, "k": k}
+def run(method: str, x: torch.Tensor, k: int, xl: torch.Tensor | None = None):
+    scope = {"torch": torch, "hypergeo": hypergeo, "x": x, "xl": xl, "k": k}
     return eval(CALLS[method], scope)  # the same string the memory subprocess runs
 
 
@@ -93,9 +97,9 @@ def kib(key):
     with open("/proc/self/status") as f:
         return next(int(line.split()[1]) for line in f if line.startswith(key))
 with torch.no_grad():
-    x_, x = x, x[:, :64]
+    x_, x, xl_, xl = x, x[:, :64], xl, xl[:, :64]
     {call}
-    x = x_
+    x, xl = x_, xl_
     with open("/proc/self/clear_refs", "w") as f:
         f.write("5")  # reset the peak RSS (VmHWM) to the current RSS
     base = kib("VmRSS")
@@ -120,11 +124,12 @@ def test_knn(benchmark, case: tuple[int, int, int, int], method: str) -> None:
     if reason:
         pytest.skip(reason)
     x = points(case)
+    xl = hypergeo.Lorentz().from_ball(x) if method == "lorentz" else None
     k = case[-1]
     rounds = 20 if case[1] <= 2048 else 3 if case[1] <= 8192 else 1
     with torch.no_grad():
-        run(method, x, k)  # warm-up
-        benchmark.pedantic(run, args=(method, x, k), rounds=rounds, iterations=1)
+        run(method, x, k, xl)  # warm-up
+        benchmark.pedantic(run, args=(method, x, k, xl), rounds=rounds, iterations=1)
     if benchmark.disabled:
         return
     mem = peak_rss_growth(case, method)
@@ -137,9 +142,9 @@ def test_print_table() -> None:
     if not RESULTS:
         pytest.skip("benchmarks disabled (run with --benchmark-enable)")
     lines = [
-        "| B | N | D | k | hypergeo ms | cdist+topk ms | geoopt ms | hypergeo / cdist "
-        "| geoopt / hypergeo | peak MiB hypergeo / cdist / geoopt |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| B | N | D | k | ball ms | Lorentz ms | cdist+topk ms | geoopt ms | ball / cdist "
+        "| Lorentz / ball | geoopt / ball | peak MiB ball / Lorentz / cdist / geoopt |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for case in CASES:
         r = {m: RESULTS.get((case, m)) for m in METHODS}
@@ -150,12 +155,14 @@ def test_print_table() -> None:
         def mem(m: str, r=r) -> str:
             return f"{r[m]['mem']:.0f}" if r[m] else "-"
 
-        hyp, euc, geo = r["hypergeo"], r["euclidean"], r["geoopt"]
+        hyp, lor, euc, geo = r["hypergeo"], r["lorentz"], r["euclidean"], r["geoopt"]
         ratio = f"{hyp['median'] / euc['median']:.2f}x" if hyp and euc else "-"
+        lratio = f"{lor['median'] / hyp['median']:.2f}x" if hyp and lor else "-"
         speedup = f"{geo['median'] / hyp['median']:.1f}x" if hyp and geo else "-"
         lines.append(
             "| {} | {} | {} | {} | ".format(*case)
-            + f"{ms('hypergeo')} | {ms('euclidean')} | {ms('geoopt')} | {ratio} | {speedup} | "
-            + f"{mem('hypergeo')} / {mem('euclidean')} / {mem('geoopt')} |"
+            + f"{ms('hypergeo')} | {ms('lorentz')} | {ms('euclidean')} | {ms('geoopt')} | "
+            + f"{ratio} | {lratio} | {speedup} | "
+            + f"{mem('hypergeo')} / {mem('lorentz')} / {mem('euclidean')} / {mem('geoopt')} |"
         )
     print("\n" + "\n".join(lines))

@@ -1,10 +1,12 @@
-"""Forward + backward of DHGC and IHGC at DHANet sizes, hyperbolic vs Euclidean, one run.
+"""Forward + backward of DHGC and IHGC at DHANet sizes: ball, hyperboloid, Euclidean, one run.
 
 Run: ``python -m pytest benchmarks/bench_layers.py --benchmark-enable``. Sizes: B = 8,
 N = 778 (hand) / 642 (object), 64-d features, k = 16; IHGC gets a 32x64x64 shallow map and
-64x8x8 deep maps (the paper's). The ratio table (hyperbolic / Euclidean median time, and the
-activation memory saved for backward) is printed at the end of the module; ratios come from
-one process, so machine load affects both sides alike. Set ``HYPERGEO_BENCH_THREADS``
+64x8x8 deep maps (the paper's). H = ``PoincareBall(c=1)``, L = ``Lorentz(c=1)`` (the same
+points on the hyperboloid, ``D + 1`` coordinates), EU = ``Euclidean()``. The ratio table
+(H / EU and L / H median times, and the activation memory saved for backward) is printed at
+the end of the module; ratios come from one process, so machine load affects all sides
+alike. Set ``HYPERGEO_BENCH_THREADS``
 (default 1) for the torch thread count.
 """
 
@@ -26,6 +28,8 @@ RESULTS: dict[tuple[str, str, str], dict[str, float]] = {}
 
 
 def _manifold(kind: str) -> hypergeo.Manifold:
+    if kind == "L":
+        return hypergeo.Lorentz(c=1.0)
     return hypergeo.PoincareBall(c=1.0) if kind == "H" else hypergeo.Euclidean()
 
 
@@ -33,7 +37,10 @@ def make_step(layer_name: str, n: int, kind: str) -> Callable[[], None]:
     """One forward + backward closure; inputs and weights fixed by seed."""
     torch.manual_seed(0)
     manifold = _manifold(kind)
-    mesh = manifold.expmap0(0.3 * torch.randn(B, n, DIM)).requires_grad_()
+    v = 0.3 * torch.randn(B, n, DIM)
+    if kind == "L":  # the ball's points: the origin tangents differ by the factor 2
+        v = 2 * v
+    mesh = manifold.expmap0_features(v).requires_grad_()
     if layer_name == "DHGC":
         layer = DHGC(DIM, DIM, K, manifold)
 
@@ -68,14 +75,14 @@ def saved_activation_bytes(step: Callable[[], None]) -> int:
     return sum(seen.values())
 
 
-CASES = [(layer, mesh, kind) for layer in ("DHGC", "IHGC") for mesh in SIZES for kind in "HE"]
+CASES = [(layer, mesh, kind) for layer in ("DHGC", "IHGC") for mesh in SIZES for kind in "HLE"]
 
 
 @pytest.mark.parametrize(("layer_name", "mesh", "kind"), CASES)
 def test_forward_backward(benchmark, layer_name: str, mesh: str, kind: str) -> None:
     step = make_step(layer_name, SIZES[mesh], kind)
     benchmark.group = f"{layer_name} {mesh} (N={SIZES[mesh]})"
-    benchmark.extra_info["manifold"] = "PoincareBall" if kind == "H" else "Euclidean"
+    benchmark.extra_info["manifold"] = type(_manifold(kind)).__name__
     mem = saved_activation_bytes(step)
     benchmark.extra_info["saved_MiB"] = mem / 2**20
     benchmark.pedantic(step, rounds=5, warmup_rounds=1)
@@ -99,17 +106,22 @@ def _ratio_table(pytestconfig: pytest.Config):
         return
     lines = [
         "",
-        "| layer | mesh | H median (ms) | EU median (ms) | H / EU | H saved MiB | EU saved MiB |",
-        "|---|---|---|---|---|---|---|",
+        "| layer | mesh | H median (ms) | L median (ms) | EU median (ms) | H / EU | L / H "
+        "| saved MiB H / L / EU |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for layer_name in ("DHGC", "IHGC"):
         for mesh in SIZES:
             h, e = RESULTS.get((layer_name, mesh, "H")), RESULTS.get((layer_name, mesh, "E"))
+            lo = RESULTS.get((layer_name, mesh, "L"))
             if h and e:
+                lm = f"{lo['median_ms']:.1f}" if lo else "-"
+                lh = f"{lo['median_ms'] / h['median_ms']:.2f}" if lo else "-"
+                ls = f"{lo['saved_MiB']:.1f}" if lo else "-"
                 lines.append(
-                    f"| {layer_name} | {mesh} (N={SIZES[mesh]}) | {h['median_ms']:.1f} | "
-                    f"{e['median_ms']:.1f} | {h['median_ms'] / e['median_ms']:.2f} | "
-                    f"{h['saved_MiB']:.1f} | {e['saved_MiB']:.1f} |"
+                    f"| {layer_name} | {mesh} (N={SIZES[mesh]}) | {h['median_ms']:.1f} | {lm} | "
+                    f"{e['median_ms']:.1f} | {h['median_ms'] / e['median_ms']:.2f} | {lh} | "
+                    f"{h['saved_MiB']:.1f} / {ls} / {e['saved_MiB']:.1f} |"
                 )
     lines.append(f"torch {torch.__version__}, {threads} thread(s), B={B}, k={K}, float32")
     write_lines(pytestconfig, lines)

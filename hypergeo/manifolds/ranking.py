@@ -269,22 +269,26 @@ class ConformalRanking(NeighbourRanking):
 # --------------------------------------------------------------------------------------------
 
 
-def _hyperboloid_terms(xs: Tensor, s: Tensor, centre: Tensor | None) -> tuple[Tensor, ...]:
-    """Per-point ``(n, S, E, 1/E, d_c, a, C, centre)`` of spatial parts ``xs: (B, N, D)`` in
-    their dtype (float64 by the caller): ``n = |x_s|``, ``S = s n = sinh(s r)``, ``E = S + C =
-    e^{s r}``, the unit direction centred at ``centre`` (the mean direction if ``None``; the
-    direction is 0 at the origin), its norm ``a``, ``C = cosh(s r)``."""
-    n = torch.linalg.vector_norm(xs, dim=-1, keepdim=True)
+def _hyperboloid_terms(
+    xs: Tensor, s: Tensor, wide: torch.dtype, centre: Tensor | None
+) -> tuple[Tensor, ...]:
+    """Per-point ``(n, S, E, 1/E, d, a, C, centre)`` of spatial parts ``xs: (B, N, D)``, in
+    ``wide`` (float64 for lower-precision points): ``n = |x_s|``, ``S = s n = sinh(s r)``,
+    ``E = S + C = e^{s r}``, the unit direction centred at ``centre`` (the mean direction if
+    ``None``; the direction is 0 at the origin) ``d`` (in ``xs``'s dtype, rounded once from
+    ``wide``), its norm ``a``, ``C = cosh(s r)``."""
+    n = torch.linalg.vector_norm(xs, dim=-1, keepdim=True, dtype=wide)  # no wide copy
     S = s * n
     C = torch.sqrt(1.0 + S * S)
     E = S + C
-    f = P._tiny(xs.dtype)
-    unit = xs / torch.where(n >= f, n, torch.full_like(n, math.inf))
+    f = P._tiny(wide)
+    inv = 1.0 / torch.where(n >= f, n, torch.full_like(n, math.inf))
+    d = xs.to(wide, copy=True).mul_(inv)  # unit directions: one wide buffer, in place
     if centre is None:
-        centre = unit.mean(dim=1, keepdim=True)
-    d = unit - centre
+        centre = d.mean(dim=1, keepdim=True)
+    d.sub_(centre)
     a = torch.linalg.vector_norm(d, dim=-1, keepdim=True)
-    return n, S, E, 1.0 / E, d, a, C, centre
+    return n, S, E, 1.0 / E, d.to(xs.dtype), a, C, centre
 
 
 class HyperboloidOperands(Operands):
@@ -324,49 +328,33 @@ class HyperboloidOperands(Operands):
         g = 2.0 * P._gram_error(dtype, D + 3)
         wide = wide_dtype(x)
         s = self.s.to(wide)
-        ny, Sy, Ey, iEy, dy, ay, Cy, centre = _hyperboloid_terms(y[..., 1:].to(wide), s, None)
-        nx, Sx, Ex, iEx, dx, ax, Cx, _ = _hyperboloid_terms(x[..., 1:].to(wide), s, centre)
+        ny, Sy, Ey, iEy, dy, ay, Cy, centre = _hyperboloid_terms(y[..., 1:], s, wide, None)
+        nx, Sx, Ex, iEx, dx, ax, Cx, _ = _hyperboloid_terms(x[..., 1:], s, wide, centre)
         self.Cx, self.Cy = Cx.to(dtype), Cy.to(dtype)  # (B, N, 1), (B, M, 1)
         # the re-rank kernel: per-point norms and radii s r = asinh(S) in float64 (where the
         # work dtype is narrower), the spatial parts contiguous
         self.fast = wide != dtype
-        self.xs, self.ys = x[..., 1:].contiguous(), y[..., 1:].contiguous()
+        self.xs, self.ys = x, y  # full rows, sliced to the spatial part in the kernels
         if self.fast:
             self.nx, self.ny = nx.squeeze(-1), ny.squeeze(-1)  # (B, N), (B, M)
             self.rx, self.ry = torch.asinh(Sx).squeeze(-1), torch.asinh(Sy).squeeze(-1)
-        one = torch.ones_like(Sx)
-        self.xa = torch.cat(
-            [
-                Sx * dx,
-                (1 - g) / 4 * Sx * ax * ax,
-                Sx / 4,
-                Sx * ax,
-                (1 - g) / 4 * Ex,
-                (1 - g) / 4 * iEx,
-                one,
-            ],
-            dim=-1,
-        ).to(dtype)  # (B, N, D + 6)
-        self.yaT = (
-            torch.cat(
-                [
-                    -0.5 * Sy * dy,
-                    Sy,
-                    Sy * ay * ay,
-                    (-0.5 * g) * Sy * ay,
-                    iEy,
-                    Ey,
-                    torch.full_like(Sy, -(1 + g) / 2),
-                ],
-                dim=-1,
-            )
-            .to(dtype)
-            .transpose(1, 2)
-        )  # (B, D + 6, M)
+
+        def low(*ts: Tensor) -> list[Tensor]:
+            return [t.to(dtype) for t in ts]
+
+        Sx_, Sy_ = Sx.to(dtype), Sy.to(dtype)
+        xcols = low(
+            (1 - g) / 4 * Sx * ax * ax, Sx / 4, Sx * ax, (1 - g) / 4 * Ex, (1 - g) / 4 * iEx
+        )
+        self.xa = torch.cat([Sx_ * dx, *xcols, torch.ones_like(Sx_)], dim=-1)  # (B, N, D + 6)
+        ycols = low(Sy, Sy * ay * ay, (-0.5 * g) * Sy * ay, iEy, Ey)
+        self.yaT = torch.cat(
+            [(-0.5 * Sy_) * dy, *ycols, torch.full_like(Sy_, -(1 + g) / 2)], dim=-1
+        ).transpose(1, 2)  # (B, D + 6, M)
 
     def _half_chord(self, xs: Tensor, ys: Tensor, nx: Tensor, ny: Tensor, rx, ry) -> Tensor:
-        """``m = sinh(s d / 2)`` of spatial parts ``xs: (q, 1, D)``, ``ys: (q, m, D)`` with
-        their float64 norms ``nx: (q, 1)``, ``ny: (q, m)`` and radii ``rx, ry = s r``:
+        """``m = sinh(s d / 2)`` of the points ``xs: (q, 1, D+1)``, ``ys: (q, m, D+1)`` (read
+        from their spatial parts ``x_s``, ``y_s``) with their float64 spatial norms ``nx: (q, 1)``, ``ny: (q, m)`` and radii ``rx, ry = s r``:
         ``m^2 = sinh^2((rx - ry) / 2) + (s^2 / 4) (n_min / n_max) |v|^2`` with ``v = (x_s - y_s)
         + a x_s + b y_s = n_max (x_hat - y_hat)``, pivoted on the longer of the two (``a = (n_y -
         n_x) / n_x, b = 0`` if ``n_x <= n_y``, else ``a = 0, b = (n_y - n_x) / n_y``), so that
@@ -376,6 +364,7 @@ class HyperboloidOperands(Operands):
         amplify it: the accuracy of :func:`hypergeo.lorentz.dist` (``lorentz._pair``, which
         gets ``n_y - n_x`` from dot products) in three passes over the gathered coordinates
         instead of eight."""
+        xs, ys = xs[..., 1:], ys[..., 1:]
         f = P._tiny(nx.dtype)
         dn = ny - nx
         a = torch.where(dn > 0, dn / nx.clamp_min(f), 0.0).to(xs.dtype).unsqueeze(-1)
@@ -388,7 +377,7 @@ class HyperboloidOperands(Operands):
         return torch.sqrt(t1 * t1 + half2).to(xs.dtype)
 
     def _kernel(self, xq: Tensor, yq: Tensor) -> Tensor:
-        return L._pair(xq, yq, self.s).m.squeeze(-1)
+        return L._pair(xq[..., 1:], yq[..., 1:], self.s).m.squeeze(-1)
 
     def candidates(self, b0: int, b1: int, r0: int, r1: int, cand: Tensor) -> tuple[Tensor, Tensor]:
         xs, ys = self.xs[b0:b1, r0:r1], self.ys[b0:b1]

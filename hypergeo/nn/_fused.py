@@ -20,6 +20,15 @@ from ..manifolds import validation as V
 from ..manifolds.precision import float32_math
 
 
+def kernel_for(table: dict, manifold: object):
+    """The fused kernel of ``manifold``'s model in ``table`` (keyed by manifold class, looked
+    up along the class's MRO, so subclasses inherit it), or ``None`` (the generic path)."""
+    for cls in type(manifold).__mro__:
+        if cls in table:
+            return table[cls]
+    return None
+
+
 def _tiny(dtype: torch.dtype) -> float:
     return math.sqrt(torch.finfo(dtype).tiny)
 

@@ -1,4 +1,5 @@
-"""Fused hyperboloid kernels for the layers' hot paths (same maths as the ``Lorentz`` methods).
+"""Fused hyperboloid kernels for the layers' hot paths (same maths as the ``Lorentz`` methods):
+the neighbourhood centroid and the tangent form of the Möbius bias step.
 
 Each equals a composition of :class:`~hypergeo.Lorentz` methods (tested against it in
 float64) but works on per-point sums and per-row scalars. ``c`` is a tensor of the inputs'
@@ -100,3 +101,78 @@ def edge_centroid_lorentz(
     """Lorentzian centroid of the sources of each target's edges, ``x: (..., M, D+1)``,
     ``src, dst: (E,)`` ``-> (..., num_targets, D+1)``; see :func:`centroid_lorentz`."""
     return centroid_lorentz(x, EdgeList(src, dst, num_targets, weights), c)
+
+
+def _exp0_transport(u: Tensor, b: Tensor, c: Tensor, explicit: bool | None) -> tuple[Tensor, ...]:
+    """The per-row scalars of ``y = exp_h(P_{o->h}(log_o b))``, ``h = exp_o((0, u))``:
+    ``y_s = alpha u + b_s``; returns ``(alpha, |y_s|, y_s or None)``, the scalars in float64
+    for lower-precision inputs (``alpha |u|`` reaches ``cosh(s r_b) sinh(s r_h)``, beyond
+    float32's range where the result is clamped anyway)."""
+    dtype = u.dtype
+    wide = dtype if u.device.type == "mps" else torch.float64
+    cw = c.to(wide)
+    s = cw.sqrt()
+    bs = b[..., 1:]
+    bw = bs.to(wide)
+    b2 = (bw * bw).sum()
+    Cb = torch.sqrt(1.0 + cw * b2)  # s b0, from the spatial part
+    tiny = math.sqrt(torch.finfo(dtype).tiny)
+    un = torch.linalg.vector_norm(u, dim=-1, keepdim=True, dtype=wide).clamp_min(tiny)
+    rho = s * un
+    rc = torch.minimum(rho, L._max_rho(s, dtype))
+    shc = torch.sinh(rc) / rho  # sinh(rho) / rho, 1 at the origin
+    half = torch.sinh(0.5 * rc)
+    chc = 2.0 * half * half / (rho * rho)  # (cosh(rho) - 1) / rho^2, 1/2 at the origin
+    ub = (u @ bs).unsqueeze(-1).to(wide)  # <u, b_s>
+    alpha = Cb * shc + chc * (cw * ub)
+    # |alpha u| beyond 2^20 (2^8 in float64) times the largest representable |y_s| only
+    # tilts the clamped result by |b_s| / |alpha u|: bounded there, so its square is finite
+    big = (2.0**8 if wide == dtype else 2.0**20) * L._limit(cw.rsqrt(), dtype)
+    alpha = alpha.clamp(-big / un, big / un)
+    a_u2 = alpha * alpha * (un * un)  # |alpha u|^2
+    y2 = (a_u2 + 2.0 * alpha * ub + b2).clamp_min(0.0)
+    if explicit is None and not V.eager():
+        explicit = True  # compiled: no host-side test, always the (exact) explicit y_s
+    if explicit is None:  # alpha u nearly cancels b_s: |y_s| from the explicit vector
+        explicit = not bool((64 * y2 >= a_u2 + 2.0 * (alpha * ub).abs() + b2).all())
+    alpha = alpha.to(dtype)
+    ys = torch.addcmul(bs, alpha, u) if explicit else None
+    if ys is not None:
+        y2 = torch.linalg.vector_norm(ys, dim=-1, keepdim=True, dtype=wide).square()
+    return alpha, y2.sqrt(), ys
+
+
+@float32_math
+def exp0_transport(u: Tensor, b: Tensor, c: Tensor, explicit: bool | None = None) -> Tensor:
+    r"""``y = exp_h(P_{o->h}(log_o b))`` with ``h = exp_o((0, u))``, on per-row scalars.
+
+    The hyperboloid's tangent form of ``exp_0(u) (+) b`` (the Möbius linear layer's bias
+    step): with ``rho = s|u|``, ``S_b = s b_s``, ``C_b = s b_0`` (``s = sqrt(c)``), the
+    transported log of ``b`` and the geodesic from ``h`` give, in closed form,
+
+        ``y_s = alpha u + b_s``,  ``alpha = C_b sinh(rho) / rho + c <u, b_s> (cosh(rho) - 1)
+        / rho^2``,
+
+    so the kernel costs three full-size passes (``|u|``, ``<u, b_s>``, the axpy) instead of
+    the chain ``expmap0``, ``transp0``, ``expmap``. ``rho`` is clamped to the representable
+    range as in :func:`hypergeo.lorentz.expmap0`; where ``alpha u`` nearly cancels ``b_s``
+    (``|y_s|^2`` below 1/64 of its terms' sum) its norm comes from the explicit vector.
+    ``u: (..., D)`` Euclidean features, ``b: (D+1,)`` a point ``-> (..., D+1)`` points.
+    """
+    alpha, _, ys = _exp0_transport(u, b, c, explicit)
+    if ys is None:
+        ys = torch.addcmul(b[..., 1:], alpha, u)
+    return L._with_time(ys, c.rsqrt())
+
+
+@float32_math
+def exp0_transport_log0(u: Tensor, b: Tensor, c: Tensor, explicit: bool | None = None) -> Tensor:
+    r"""The Euclidean features of :func:`exp0_transport`'s point, ``log_o(y)_1:``:
+    ``g (alpha u + b_s)`` with ``g = asinh(s|y_s|) / (s|y_s|)`` from the per-row scalars.
+    ``u: (..., D)``, ``b: (D+1,)`` ``-> (..., D)``."""
+    alpha, yn, ys = _exp0_transport(u, b, c, explicit)
+    sy = (c.to(yn.dtype).sqrt() * yn).clamp_min(math.sqrt(torch.finfo(u.dtype).tiny))
+    g = (torch.asinh(sy) / sy).to(u.dtype)
+    if ys is not None:
+        return g * ys
+    return torch.addcmul(g * b[..., 1:], g * alpha, u)

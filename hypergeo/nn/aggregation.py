@@ -11,7 +11,13 @@ from ..manifolds import Euclidean, Lorentz, Manifold, PoincareBall
 from ..manifolds import validation as V
 from ..manifolds.precision import float32_math
 from ._checks import check_manifold, check_on
-from ._fused import EdgeList, edge_midpoint_ball, neighbour_midpoint_ball, neighbour_sum
+from ._fused import (
+    EdgeList,
+    edge_midpoint_ball,
+    kernel_for,
+    neighbour_midpoint_ball,
+    neighbour_sum,
+)
 from ._fused_lorentz import edge_centroid_lorentz, neighbour_centroid_lorentz
 
 __all__ = ["edge_midpoint", "einstein_midpoint", "neighbour_midpoint"]
@@ -100,7 +106,7 @@ def neighbour_midpoint(
         V.check_weights(weights)
     check_on(manifold, x, "x")
     w = _mask_weights(mask, weights, x)
-    kernel = _kernel(_NEIGHBOUR_KERNELS, manifold)
+    kernel = kernel_for(_NEIGHBOUR_KERNELS, manifold)
     if kernel is not None:
         if w is not None and w.shape[-1] != idx.shape[-1]:
             raise ValueError(
@@ -142,13 +148,6 @@ _EDGE_KERNELS = {
     Lorentz: lambda x, s, d, n, w, m: edge_centroid_lorentz(x, s, d, n, w, m._curv(x)),
     Euclidean: _edge_flat,
 }
-
-
-def _kernel(table: dict, manifold: Manifold):
-    for cls in type(manifold).__mro__:
-        if cls in table:
-            return table[cls]
-    return None
 
 
 @float32_math
@@ -199,7 +198,7 @@ def edge_midpoint(
         V.check_weights(weights)
     check_on(manifold, x, "x")
     src, dst = e[0], e[1]
-    kernel = _kernel(_EDGE_KERNELS, manifold)
+    kernel = kernel_for(_EDGE_KERNELS, manifold)
     if kernel is not None:
         return kernel(x, src, dst, n, weights, manifold)
     idx, mask = edge_index_to_neighbours(e, n)

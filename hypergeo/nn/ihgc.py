@@ -19,7 +19,7 @@ from ._checks import (
 )
 from ._fused import exp0_add_log0
 from .concat import beta_concat_scales
-from .linear import MobiusLinear
+from .linear import MobiusLinear, tangent_bias
 from .projection import _check_clip, clip_features
 
 __all__ = ["IHGC"]
@@ -192,11 +192,7 @@ class IHGC(nn.Module):
                 b = torch.zeros_like(u[0, 0, 0]) if bias is None else M.project(bias)
                 log_v = exp0_add_log0(u, b, M._curv(u))
             elif not isinstance(M, GyrovectorSpace):  # the tangent form (hyperboloid)
-                h = M.expmap0_features(u)
-                if bias is not None:
-                    b = M.logmap0(M.project(bias)).expand_as(h)
-                    h = M.expmap(h, M.transp0(h, b))
-                log_v = M.logmap0_features(h)
+                log_v = tangent_bias(M, u, bias, log=True)
             else:
                 log_v = M.logmap0(
                     M.expmap0(u) if bias is None else M.mobius_add(M.expmap0(u), bias)

@@ -7,7 +7,7 @@ import math
 import torch
 from torch import Tensor, nn
 
-from ..manifolds import GyrovectorSpace, Manifold, PoincareBall
+from ..manifolds import GyrovectorSpace, Lorentz, Manifold, PoincareBall
 from ..manifolds import validation as V
 from ..optim.parameter import ManifoldParameter
 from ._checks import (
@@ -16,9 +16,33 @@ from ._checks import (
     check_on,
     check_positive_int,
 )
-from ._fused import exp0_add
+from ._fused import exp0_add, kernel_for
+from ._fused_lorentz import exp0_transport, exp0_transport_log0
 
-__all__ = ["MobiusLinear", "tangent_linear"]
+__all__ = ["MobiusLinear", "tangent_bias", "tangent_linear"]
+
+
+#: Fused bias steps ``(y, log_0 y)`` of ``y = exp_h(P_{0->h}(log_0 b))``, ``h = exp_0(u)``,
+#: from the features ``u``, by model (:func:`~hypergeo.nn._fused.kernel_for`).
+_BIAS_KERNELS = {Lorentz: (exp0_transport, exp0_transport_log0)}
+
+
+def tangent_bias(manifold: Manifold, u: Tensor, bias: Tensor | None, log: bool = False) -> Tensor:
+    r"""``y = exp_h(P_{0->h}(log_0 b))`` with ``h = exp_0(u)`` for Euclidean features ``u:
+    (..., D)`` and a bias point ``b``, as points ``(..., ambient(D))`` or, with ``log``, as the
+    features ``log_0(y)``. On the hyperboloid a closed form on per-row scalars
+    (:func:`~hypergeo.nn._fused_lorentz.exp0_transport`: accurate far from the origin, where the
+    ambient chain ``expmap0``, ``transp0``, ``expmap`` loses a tangent's perpendicular part
+    next to its ``cosh``-stretched radial one); other models chain their maps."""
+    if bias is None:
+        return u if log else manifold.expmap0_features(u)
+    b = manifold.project(bias)
+    kernels = kernel_for(_BIAS_KERNELS, manifold)
+    if kernels is not None:
+        return kernels[int(log)](u, b, manifold._curv(u))
+    h = manifold.expmap0_features(u)
+    y = manifold.expmap(h, manifold.transp0(h, manifold.logmap0(b).expand_as(h)))
+    return manifold.logmap0_features(y) if log else y
 
 
 def tangent_linear(manifold: Manifold, weight: Tensor, x: Tensor, bias: Tensor | None) -> Tensor:
@@ -33,13 +57,11 @@ def tangent_linear(manifold: Manifold, weight: Tensor, x: Tensor, bias: Tensor |
     features of :meth:`~hypergeo.Manifold.logmap0_features`; a linear map commutes with
     the factor 2 between the models' origin tangents, so the matrix product part gives the
     same point in both. ``x: (..., ambient(D_in))``, ``weight: (D_out, D_in)``, ``bias`` a
-    point ``(ambient(D_out),)`` or ``None`` ``-> (..., ambient(D_out))``.
+    point ``(ambient(D_out),)`` or ``None`` ``-> (..., ambient(D_out))``; the bias step is
+    :func:`tangent_bias`.
     """
-    h = manifold.expmap0_features(torch.nn.functional.linear(manifold.logmap0_features(x), weight))
-    if bias is None:
-        return h
-    b = manifold.project(bias)
-    return manifold.expmap(h, manifold.transp0(h, manifold.logmap0(b).expand_as(h)))
+    u = torch.nn.functional.linear(manifold.logmap0_features(x), weight)
+    return tangent_bias(manifold, u, bias)
 
 
 class MobiusLinear(nn.Module):

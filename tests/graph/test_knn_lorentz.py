@@ -82,7 +82,9 @@ def test_against_brute_force(regime: str, dtype: torch.dtype, c: float) -> None:
     H = Lorentz(c)
     for dim, excl in ((3, True), (16, False)):
         x = points(regime, gen, 120, dim, c, dtype)
+        before = x.clone()
         assert_exact(knn(x, 8, manifold=H, exclude_self=excl), x, None, 8, c, excl)
+        assert torch.equal(x, before), "the search modified its input"
 
 
 def test_queries_against_other_points_and_broadcast_batch() -> None:
