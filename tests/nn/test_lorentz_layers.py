@@ -213,3 +213,35 @@ def test_float32_from_the_origin_to_far_out_is_finite(scale: float) -> None:
     if scale == 1.0:
         for m in (dhgc, lin, mlr, ihgc):
             assert_grads(m)
+
+
+@pytest.mark.parametrize("explicit", [None, True])
+def test_fused_bias_step_equals_the_chain_and_the_law_of_cosines(explicit) -> None:
+    """``exp_h(P_{0->h}(log_0 b))``, ``h = exp_0(u)``, in closed form: equal to the chain of
+    ``Lorentz`` maps near the origin (float64), and to the hyperbolic law of cosines far out,
+    where the chain's ambient tangents lose their perpendicular part; gradcheck."""
+    from hypergeo.nn._fused_lorentz import exp0_transport, exp0_transport_log0
+
+    g = torch.Generator().manual_seed(9)
+    c = torch.tensor(C, dtype=F64)
+    for scale in (1e-9, 0.5, 2.0):
+        u = scale * torch.randn(40, 5, generator=g, dtype=F64)
+        beta = torch.randn(5, generator=g, dtype=F64)
+        b = HYP.expmap0_features(beta)
+        h = HYP.expmap0_features(u)
+        chain = HYP.expmap(h, HYP.transp0(h, HYP.logmap0(b).expand_as(h)))
+        got = exp0_transport(u, b, c, explicit)
+        assert float(HYP.dist(got, chain).max()) < 1e-11
+        torch.testing.assert_close(
+            exp0_transport_log0(u, b, c, explicit), HYP.logmap0_features(chain)
+        )
+    u = 12.0 * torch.randn(40, 5, generator=g, dtype=F64)  # s r up to ~60
+    s = C**0.5
+    rho, B = s * u.norm(dim=-1), s * beta.norm()
+    cos = (u @ beta) / (u.norm(dim=-1) * beta.norm())
+    want = torch.acosh(torch.cosh(rho) * torch.cosh(B) + torch.sinh(rho) * torch.sinh(B) * cos)
+    got = exp0_transport(u, b, c, explicit)
+    torch.testing.assert_close(HYP.dist0(got) * s, want, rtol=1e-12, atol=1e-9)
+    ub = (0.7 * torch.randn(3, 5, generator=g, dtype=F64)).requires_grad_()
+    bb = HYP.expmap0_features(0.5 * torch.randn(5, generator=g, dtype=F64))
+    assert torch.autograd.gradcheck(lambda a: exp0_transport_log0(a, bb, c, explicit), (ub,))
