@@ -307,14 +307,14 @@ class HyperboloidOperands(Operands):
     1/E_y, E_y, -(1+g)/2]``. The exact scores come from the cancellation-free distance
     kernel of :mod:`hypergeo.lorentz` (``aux`` is its half-chord ``m``).
 
-    Certificate: the kernel's ``m`` is within ``K u (m + R)`` of the exact value, ``R =
-    s|x_s - y_s| / 2 = sqrt(m^2 + (C_x - C_y)^2 / 4)`` (``C = cosh(s r)``), with ``K = 2 (D +
-    16)``: the rounding of its ``D``-term dot products (Higham's ``gamma_D``) and of about
-    sixteen other steps, with a factor 2 (measured: at most ``6.5 u (m + R)`` for ``D`` in
-    2..256 and ``s r`` up to 30 in float32, over random, angular, nearly radial and
-    near-coincident pairs; ``benchmarks/accuracy_lorentz.py``). ``R`` exceeds ``m`` only
-    for nearly radial pairs far out (``R <= C m``): there fewer rows certify and the rest
-    are searched exhaustively.
+    Certificate: the re-rank kernel's ``m`` (:meth:`_half_chord`) is within ``K u (m + R)``
+    of the exact value, ``R = s|x_s - y_s| / 2 = sqrt(m^2 + (C_x - C_y)^2 / 4)`` (``C =
+    cosh(s r)``), with ``K = 2 (D + 16)``: the rounding of its ``D``-term sums (Higham's
+    ``gamma_D``) and of about sixteen other steps, with a factor 2 (measured in float32 by
+    ``benchmarks/accuracy_knn_lorentz.py``: at most ``1.9 u (m + R)`` for ``D`` in 2..256 and
+    ``s r`` up to 30, over random, angular, nearly radial and near-coincident pairs and the
+    origin). ``R`` exceeds ``m`` only for nearly radial pairs far out (``R <= C m``): there
+    fewer rows certify and the rest are searched exhaustively.
     """
 
     def __init__(self, x: Tensor, y: Tensor, c: Tensor) -> None:
@@ -354,16 +354,16 @@ class HyperboloidOperands(Operands):
 
     def _half_chord(self, xs: Tensor, ys: Tensor, nx: Tensor, ny: Tensor, rx, ry) -> Tensor:
         """``m = sinh(s d / 2)`` of the points ``xs: (q, 1, D+1)``, ``ys: (q, m, D+1)`` (read
-        from their spatial parts ``x_s``, ``y_s``) with their float64 spatial norms ``nx: (q, 1)``, ``ny: (q, m)`` and radii ``rx, ry = s r``:
-        ``m^2 = sinh^2((rx - ry) / 2) + (s^2 / 4) (n_min / n_max) |v|^2`` with ``v = (x_s - y_s)
-        + a x_s + b y_s = n_max (x_hat - y_hat)``, pivoted on the longer of the two (``a = (n_y -
-        n_x) / n_x, b = 0`` if ``n_x <= n_y``, else ``a = 0, b = (n_y - n_x) / n_y``), so that
-        ``(s^2/4)(n_min/n_max)|v|^2 = S_x S_y sin^2(theta / 2)``. ``x_s - y_s`` is exact for
-        close points (Sterbenz) and the coefficients come from the float64 norms, so ``v`` is
-        accurate to ``u |x_s - y_s|`` and the factor ``sqrt(n_min / n_max) <= 1`` does not
-        amplify it: the accuracy of :func:`hypergeo.lorentz.dist` (``lorentz._pair``, which
-        gets ``n_y - n_x`` from dot products) in three passes over the gathered coordinates
-        instead of eight."""
+        from their spatial parts ``x_s``, ``y_s``) with their float64 spatial norms ``nx:
+        (q, 1)``, ``ny: (q, m)`` and radii ``rx, ry = s r``: ``m^2 = sinh^2((rx - ry) / 2) +
+        (s^2 / 4) (n_min / n_max) |v|^2`` with ``v = (x_s - y_s) + a x_s + b y_s = n_max (x_hat
+        - y_hat)``, pivoted on the longer of the two (``a = (n_y - n_x) / n_x, b = 0`` if ``n_x
+        <= n_y``, else ``a = 0, b = (n_y - n_x) / n_y``), so that ``(s^2/4)(n_min/n_max)|v|^2
+        = S_x S_y sin^2(theta / 2)``. ``x_s - y_s`` is exact for close points (Sterbenz) and
+        the coefficients come from the float64 norms, so ``v`` is accurate to ``u |x_s -
+        y_s|`` and the factor ``sqrt(n_min / n_max) <= 1`` does not amplify it: the accuracy
+        of :func:`hypergeo.lorentz.dist` (``lorentz._pair``, which gets ``n_y - n_x`` from dot
+        products) in three passes over the gathered coordinates instead of eight."""
         xs, ys = xs[..., 1:], ys[..., 1:]
         f = P._tiny(nx.dtype)
         dn = ny - nx

@@ -49,8 +49,9 @@ def einstein_midpoint(
         m = \tfrac12 \otimes_c \frac{\sum_i w_i \lambda_{x_i} x_i}{\sum_i w_i (\lambda_{x_i} - 1)}
 
     on the Poincaré ball of curvature ``-c`` (the Einstein midpoint of the Klein-model points
-    mapped back, Ungar 2008); the weighted mean ``sum w_i x_i / sum w_i`` under
-    ``Euclidean()``. ``mask`` (bool, ``True`` = keep) multiplies the weights; a fully masked
+    mapped back, Ungar 2008); on the hyperboloid the weighted Lorentzian centroid, the same
+    point (:func:`hypergeo.lorentz.centroid`); the weighted mean ``sum w_i x_i / sum w_i``
+    under ``Euclidean()``. ``mask`` (bool, ``True`` = keep) multiplies the weights; a fully masked
     set gives the origin.
 
     Shapes:
@@ -89,11 +90,12 @@ def neighbour_midpoint(
     Shapes:
         ``-> (..., N, D)``.
 
-    On :class:`~hypergeo.PoincareBall` the per-point factors are computed once per point and
-    summed over the neighbourhoods with one sparse product (a fused kernel, equal to gathering
-    the neighbourhoods and calling ``manifold.einstein_midpoint``); on :class:`~hypergeo.Euclidean`
-    the weighted mean is the same sparse product; other manifolds gather the neighbourhoods
-    and call ``manifold.einstein_midpoint``.
+    On :class:`~hypergeo.PoincareBall` and :class:`~hypergeo.Lorentz` (the centroid) the
+    per-point factors are computed once per point and summed over the neighbourhoods with one
+    sparse product (fused kernels, equal to gathering the neighbourhoods and calling
+    ``manifold.einstein_midpoint``); on :class:`~hypergeo.Euclidean` the weighted mean is the
+    same sparse product; other manifolds gather the neighbourhoods and call
+    ``manifold.einstein_midpoint``.
     """
     check_manifold(manifold)
     if not (isinstance(x, Tensor) and x.is_floating_point() and x.dim() >= 2):

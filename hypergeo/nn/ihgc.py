@@ -92,7 +92,8 @@ class IHGC(nn.Module):
             the default, disables it).
 
     Shapes:
-        ``mesh: (B, N, mesh_dim)`` points; ``shallow: (B, shallow_dim, Hs, Ws)``,
+        ``mesh: (B, N, mesh_dim)`` points (``mesh_dim + 1`` coordinates on the hyperboloid);
+        ``shallow: (B, shallow_dim, Hs, Ws)``,
         ``deep_hand: (B, deep_hand_dim, Hh, Wh)``, ``deep_obj: (B, deep_obj_dim, Ho, Wo)``
         Euclidean feature maps with at least ``k`` pixels each ``-> (B, N, out_dim)``
         Euclidean features.
@@ -134,7 +135,7 @@ class IHGC(nn.Module):
     def image_tangents(self, fmap: Tensor, proj: nn.Linear) -> Tensor:
         """Pixel features ``(B, C, H, W)`` to tangent vectors ``(B, H*W, mesh_dim)`` at the
         origin (projected, then clipped to ``clip_r``); their points in the common ball are
-        ``manifold.expmap0`` of them."""
+        ``manifold.expmap0_features`` of them."""
         return clip_features(proj(_pixels(fmap)), self.clip_r)
 
     def forward(self, mesh: Tensor, shallow: Tensor, deep_hand: Tensor, deep_obj: Tensor) -> Tensor:
