@@ -14,10 +14,10 @@ import time
 
 sys.path.insert(0, sys.argv[1] if len(sys.argv) > 1 else ".")
 
-import torch  # noqa: E402
+import torch
 
-import hypergeo  # noqa: E402
-from hypergeo.nn import DHGC  # noqa: E402
+import hypergeo
+from hypergeo.nn import DHGC
 
 B, N, D, K = 8, 1024, 64, 16
 
