@@ -153,14 +153,17 @@ def radius_tolerance(dtype: torch.dtype, dim: int) -> float:
     """How far past the boundary ``sqrt(c)|x|`` may be and still count as on it.
 
     ``(D + 8) eps`` of the dtype the norm is computed in (float32 for half precision) plus
-    ``4 eps`` of the input dtype: the rounding of a point put on the boundary by a
-    normalisation in that dtype and of its norm (Higham's bound for a ``D``-term sum). Inside
-    a float32 island of autocast (:mod:`hypergeo.manifolds.precision`) the input dtype is
-    the half-precision dtype the points were upcast from.
+    ``4 eps`` of the input dtype, at least float32's: the rounding of a point put on the
+    boundary by a normalisation in that dtype and of its norm (Higham's bound for a
+    ``D``-term sum). The floor at float32 keeps a float32 point on the boundary valid after
+    ``.double()``. Inside a float32 island of autocast (:mod:`hypergeo.manifolds.precision`)
+    the input dtype is the half-precision dtype the points were upcast from.
     """
     work = torch.float32 if torch.finfo(dtype).bits < 32 else dtype
     rounded = getattr(_local, "upcast_from", None)
-    eps_in = max(torch.finfo(dtype).eps, torch.finfo(rounded).eps if rounded else 0.0)
+    # points travel between float32 and float64 (``.double()`` of a float32 point on the
+    # boundary lies up to float32's rounding past it): float32's rounding is always allowed
+    eps_in = max(torch.finfo(dtype).eps, torch.finfo(rounded or torch.float32).eps)
     return (dim + 8) * torch.finfo(work).eps + 4 * eps_in
 
 
