@@ -6,6 +6,7 @@ import torch
 from torch import Tensor, nn
 
 from ..manifolds import Manifold
+from ..manifolds import poincare as P
 from ..manifolds import validation as V
 from ._checks import check_manifold, check_on
 
@@ -35,11 +36,13 @@ class ExpMap0(nn.Module):
     r"""Euclidean features to points: ``x = exp_0(min(1, r/|v|) v)``.
 
     Args:
-        manifold: the target manifold (``PoincareBall`` of curvature ``-c`` or ``Euclidean``).
+        manifold: the target manifold (``PoincareBall`` or ``Lorentz`` of curvature ``-c``,
+            or ``Euclidean``).
         clip_r: clip radius ``r`` of :func:`clip_features`; ``None`` (default) disables it.
 
     Shapes:
-        ``v: (..., D) -> (..., D)``.
+        ``v: (..., D) -> (..., D)`` (``(..., D + 1)`` points of the hyperboloid:
+        :meth:`~hypergeo.Manifold.expmap0_features`).
     """
 
     def __init__(self, manifold: Manifold, clip_r: float | None = None) -> None:
@@ -50,9 +53,10 @@ class ExpMap0(nn.Module):
     def forward(self, v: Tensor) -> Tensor:
         """Map tangent vectors at the origin ``v: (..., D)`` to points."""
         if V.active():
-            self.manifold.check_vector(v, "v")
+            P._check_point(v, "v")  # features (..., D): any finite vector
+            V.check_finite(v, "v", "tangent vectors", force=True)
         with V.trusted():
-            return self.manifold.expmap0(clip_features(v, self.clip_r))
+            return self.manifold.expmap0_features(clip_features(v, self.clip_r))
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(manifold={self.manifold!r}, clip_r={self.clip_r})"
@@ -65,7 +69,8 @@ class LogMap0(nn.Module):
         manifold: the manifold the points lie on.
 
     Shapes:
-        ``x: (..., D) -> (..., D)``.
+        ``x: (..., D) -> (..., D)`` (from ``(..., D + 1)`` points of the hyperboloid:
+        :meth:`~hypergeo.Manifold.logmap0_features`).
     """
 
     def __init__(self, manifold: Manifold) -> None:
@@ -76,7 +81,7 @@ class LogMap0(nn.Module):
         """Map points ``x: (..., D)`` to tangent vectors at the origin."""
         check_on(self.manifold, x, "x")
         with V.trusted():
-            return self.manifold.logmap0(x)
+            return self.manifold.logmap0_features(x)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(manifold={self.manifold!r})"
