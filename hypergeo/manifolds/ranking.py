@@ -291,21 +291,45 @@ def _hyperboloid_terms(
     return n, S, E, 1.0 / E, d.to(xs.dtype), a, C, centre
 
 
+#: Query rows within this radial offset ``|rho_x - rho_0|`` take the centred radial form of
+#: :class:`HyperboloidOperands` (its magnitude is below the relative form's 1 up to 0.75).
+CENTRED_RADIUS = 0.75
+
+
+def _radial_terms(alpha: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """``(p, q, P) = (expm1(alpha), expm1(-alpha), 4 sinh^2(alpha / 2))``, ``P = p + q``
+    without its cancellation for small ``alpha``."""
+    return torch.expm1(alpha), torch.expm1(-alpha), 4.0 * torch.sinh(0.5 * alpha).square()
+
+
 class HyperboloidOperands(Operands):
     r"""``t = m^2 = sinh^2(s d / 2) = T_1 + T_2`` on the hyperboloid (spatial parts only).
 
-    The per-point terms (``S``, ``E``, ``1/E``, the centred unit direction ``d`` and its norm
-    ``a``) are computed in float64 and rounded once; with ``g`` the rounding bound of the
-    ``D + 6``-term product and of those roundings (``2 * poincare._gram_error(D + 3)``),
+    The per-point terms (``S``, ``E``, the radii ``rho = s r``, the centred unit direction
+    ``d`` and its norm ``a``) are computed in float64 and rounded once; with ``g`` the
+    rounding bound of the ``D + 11``-term product and of those roundings
+    (``2 * poincare._gram_error(D + 8)``) the product gives ``lb = t - g B``, ``B`` the
+    magnitude of the terms. The angular term is centred at the mean direction as the ball
+    centres its coordinates: ``T_2 = (S_x S_y/4)(a_x^2 + a_y^2 - 2<d_x, d_y>)``, bounded by
+    ``(S_x S_y/4)((1-g)(a_x^2 + a_y^2) - 2<d_x, d_y> - 2 g a_x a_y)``. The radial term
+    ``T_1 = sinh^2((rho_x - rho_y)/2)`` has two forms, chosen per query row (the other
+    form's columns are zero in that row):
 
-        ``lb = (1-g)(E_x/E_y + E_y/E_x)/4 - (1+g)/2 + (S_x S_y/4)((1-g)(a_x^2 + a_y^2)
-        - 2<d_x, d_y> - 2 g a_x a_y) = t - g B``,
+    - *centred* at the median radius ``rho_0`` of ``y`` (rows with ``|rho_x - rho_0| <=
+      0.75``): with ``alpha = rho - rho_0``, ``p = expm1(alpha)``, ``q = expm1(-alpha)``,
+      ``P = p + q = 4 sinh^2(alpha/2)``, ``T_1 = (P_x + P_y + p_x q_y + q_x p_y)/4``,
+      bounded by ``((1-g)(P_x + P_y) + p_x q_y + q_x p_y - g(|p_x|+|q_x|)(|p_y|+|q_y|))/4``:
+      its error scales with the radial spread of the points about ``rho_0`` (a tight
+      cluster, near the origin or far out, certifies, as on the ball);
+    - *relative* elsewhere: ``T_1 = (E_x/E_y + E_y/E_x)/4 - 1/2`` (``E = e^rho``), bounded
+      by ``(1-g)(E_x/E_y + E_y/E_x)/4 - (1+g)/2``: an error of ``g`` whatever the radii.
 
-    ``B = (E_x/E_y + E_y/E_x)/4 + 1/2 + (S_x S_y/4)(a_x + a_y)^2`` the magnitude of the
-    terms, from one product of ``xa = [S_x d_x, (1-g) S_x a_x^2/4, S_x/4, S_x a_x,
-    (1-g) E_x/4, (1-g)/(4 E_x), 1]`` and ``ya = [-S_y d_y/2, S_y, S_y a_y^2, -g S_y a_y/2,
-    1/E_y, E_y, -(1+g)/2]``. The exact scores come from the cancellation-free distance
-    kernel of :mod:`hypergeo.lorentz` (``aux`` is its half-chord ``m``).
+    ``xa = [S_x d_x, (1-g) S_x a_x^2/4, S_x/4, S_x a_x | o(1-g) E_x/4, o(1-g)/(4 E_x), o |
+    n(1-g) P_x/4, n, n p_x/4, n q_x/4, -n g(|p_x|+|q_x|)/4]`` and ``ya = [-S_y d_y/2, S_y,
+    (1-g) S_y a_y^2, -g S_y a_y/2 | 1/E_y, E_y, -(1+g)/2 | 1, (1-g) P_y/4, q_y, p_y,
+    |p_y|+|q_y|]`` (``o = 1 - n`` selects the relative form). The exact scores come from
+    the cancellation-free distance kernel of :mod:`hypergeo.lorentz` (``aux`` is its
+    half-chord ``m``).
 
     Certificate: the re-rank kernel's ``m`` (:meth:`_half_chord`) is within ``K u (m + R)``
     of the exact value, ``R = s|x_s - y_s| / 2 = sqrt(m^2 + (C_x - C_y)^2 / 4)`` (``C =
@@ -325,7 +349,7 @@ class HyperboloidOperands(Operands):
         self.K = 2.0 * (D + 16)
         self.pair_width = 2 * D  # the re-rank's temporaries per gathered pair
         self.s = c.sqrt()
-        g = 2.0 * P._gram_error(dtype, D + 3)
+        g = 2.0 * P._gram_error(dtype, D + 8)
         wide = wide_dtype(x)
         s = self.s.to(wide)
         ny, Sy, Ey, iEy, dy, ay, Cy, centre = _hyperboloid_terms(y[..., 1:], s, wide, None)
@@ -335,22 +359,38 @@ class HyperboloidOperands(Operands):
         # work dtype is narrower), the spatial parts contiguous
         self.fast = wide != dtype
         self.xs, self.ys = x, y  # full rows, sliced to the spatial part in the kernels
+        rho_x, rho_y = torch.asinh(Sx), torch.asinh(Sy)  # (B, N, 1), (B, M, 1), wide
         if self.fast:
             self.nx, self.ny = nx.squeeze(-1), ny.squeeze(-1)  # (B, N), (B, M)
-            self.rx, self.ry = torch.asinh(Sx).squeeze(-1), torch.asinh(Sy).squeeze(-1)
+            self.rx, self.ry = rho_x.squeeze(-1), rho_y.squeeze(-1)
+        rho0 = rho_y.median(dim=1, keepdim=True).values  # (B, 1, 1)
+        px, qx, Px = _radial_terms(rho_x - rho0)
+        py, qy, Py = _radial_terms(rho_y - rho0)
+        centred = (rho_x - rho0).abs() <= CENTRED_RADIUS  # (B, N, 1)
 
         def low(*ts: Tensor) -> list[Tensor]:
             return [t.to(dtype) for t in ts]
 
+        def on(mask: Tensor, *ts: Tensor) -> list[Tensor]:
+            return [torch.where(mask, t, 0.0).to(dtype) for t in ts]
+
+        one = torch.ones_like(Sx)
         Sx_, Sy_ = Sx.to(dtype), Sy.to(dtype)
-        xcols = low(
-            (1 - g) / 4 * Sx * ax * ax, Sx / 4, Sx * ax, (1 - g) / 4 * Ex, (1 - g) / 4 * iEx
-        )
-        self.xa = torch.cat([Sx_ * dx, *xcols, torch.ones_like(Sx_)], dim=-1)  # (B, N, D + 6)
-        ycols = low(Sy, Sy * ay * ay, (-0.5 * g) * Sy * ay, iEy, Ey)
-        self.yaT = torch.cat(
-            [(-0.5 * Sy_) * dy, *ycols, torch.full_like(Sy_, -(1 + g) / 2)], dim=-1
-        ).transpose(1, 2)  # (B, D + 6, M)
+        xcols = [
+            Sx_ * dx,
+            *low((1 - g) / 4 * Sx * ax * ax, Sx / 4, Sx * ax),
+            *on(~centred, (1 - g) / 4 * Ex, (1 - g) / 4 * iEx, one),
+            *on(centred, (1 - g) / 4 * Px, one, px / 4, qx / 4),
+            *on(centred, (-0.25 * g) * (px.abs() + qx.abs())),
+        ]
+        self.xa = torch.cat(xcols, dim=-1)  # (B, N, D + 11)
+        ycols = [
+            (-0.5 * Sy_) * dy,
+            *low(Sy, (1 - g) * Sy * ay * ay, (-0.5 * g) * Sy * ay, iEy, Ey),
+            torch.full_like(Sy_, -(1 + g) / 2),
+            *low(torch.ones_like(Sy), (1 - g) / 4 * Py, qy, py, py.abs() + qy.abs()),
+        ]
+        self.yaT = torch.cat(ycols, dim=-1).transpose(1, 2)  # (B, D + 11, M)
 
     def _half_chord(self, xs: Tensor, ys: Tensor, nx: Tensor, ny: Tensor, rx, ry) -> Tensor:
         """``m = sinh(s d / 2)`` of the points ``xs: (q, 1, D+1)``, ``ys: (q, m, D+1)`` (read

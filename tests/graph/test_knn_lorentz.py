@@ -115,6 +115,62 @@ def test_certificate_decides_the_path(monkeypatch) -> None:
     assert sum(calls) > 0
 
 
+def cluster(gen: torch.Generator, n: int, dim: int, rho: float, spread: float) -> torch.Tensor:
+    """``(2, n, dim + 1)`` float32 points within about ``spread`` (geodesic) of one point at
+    radius ``rho``: tangents at the origin transported to the centre, then mapped."""
+    H = Lorentz()
+    base = torch.randn(dim, generator=gen, dtype=torch.float64)
+    centre = H.expmap0_features(rho * base / base.norm()).expand(2, n, dim + 1)
+    v = spread * torch.randn(2, n, dim + 1, generator=gen, dtype=torch.float64)
+    v[..., 0] = 0
+    return L.project(H.expmap(centre, H.transp0(centre, v)).float(), c=1.0)
+
+
+@pytest.mark.parametrize(("rho", "spread"), [(0.0, 1e-3), (0.0, 1e-5), (5.0, 1e-3)])
+def test_tight_clusters_certify_without_the_exhaustive_search(monkeypatch, rho, spread) -> None:
+    """A tight cloud (DHANet's features at initialisation are one, near the origin) is
+    certified by the matrix-product bound as on the ball: the radial term is centred at the
+    median radius, so its rounding scales with the cloud's spread, not with 1."""
+    calls: list[int] = []
+    original = search_module.exhaustive
+    monkeypatch.setattr(
+        search_module,
+        "exhaustive",
+        lambda ops, b, *a: calls.append(b.numel()) or original(ops, b, *a),
+    )
+    gen = torch.Generator().manual_seed(int(rho) + 1)
+    for dim in (3, 64):
+        x = cluster(gen, 300, dim, rho, spread)
+        assert_exact(knn(x, 16, manifold=Lorentz()), x, None, 16, 1.0)
+    assert sum(calls) <= 6, calls  # of 1200 rows; before the centred form: all of them
+
+
+@pytest.mark.parametrize("regime", ["interior", "far", "clusters", "rays", "tight", "shells"])
+@pytest.mark.parametrize("dim", [2, 16, 64])
+def test_matrix_product_is_a_lower_bound_of_the_exact_score(regime: str, dim: int) -> None:
+    """``bmm(xa, yaT) <= sinh^2(s d / 2)`` for every pair (float64 reference on the float32
+    points), in both radial forms (rows near the median radius take the centred one)."""
+    from hypergeo.manifolds.ranking import CENTRED_RADIUS, HyperboloidOperands
+
+    gen = torch.Generator().manual_seed(dim + len(regime))
+    if regime == "tight":
+        x = cluster(gen, 200, dim, 2.0, 1e-4)
+    elif regime == "shells":  # two radii: one shell takes each form
+        x = torch.cat([cluster(gen, 100, dim, 0.5, 0.3), cluster(gen, 100, dim, 4.0, 0.3)], 1)
+    else:
+        x = points(regime, gen, 200, dim, 1.0, torch.float32)
+    y = x.flip(1)[:, ::2]  # other points as the reference set
+    ops = HyperboloidOperands(x, y, torch.tensor(1.0, dtype=torch.float64))
+    lb = torch.bmm(ops.xa, ops.yaT).double()
+    t = (O.lorentz_dist_matrix(x, y, 1.0) / 2).sinh().square()
+    assert bool((lb <= t).all()), float((lb - t).max())
+    rho = torch.asinh(x[..., 1:].double().norm(dim=-1))
+    rho0 = torch.asinh(y[..., 1:].double().norm(dim=-1)).median(dim=1, keepdim=True).values
+    centred = (rho - rho0).abs() <= CENTRED_RADIUS
+    if regime == "shells":
+        assert bool(centred.any()) and not bool(centred.all()), "both forms must be exercised"
+
+
 @pytest.mark.parametrize("c", [0.5, 2.0])
 def test_same_neighbours_as_on_the_converted_ball_points(c: float) -> None:
     """Distance-based kNN is model-independent: on ``Lorentz(c)`` it equals ``knn`` on the
