@@ -337,8 +337,9 @@ def midpoint_ball(x: Tensor, nb: Neighbourhoods | EdgeList, c: Tensor) -> Tensor
         per_point = torch.cat([invL * xw, invL, invL * (1 + rw * rw), invL * (rw * rw) / cw], -1)
         sums = nb.sum(per_point, ww)  # (..., N, D + 3)
         D = x.shape[-1]
-        S, A = sums[..., :D], sums[..., D : D + 1]
-        Dsum, S2 = sums[..., D + 1 : D + 2], sums[..., D + 2 :]
+        # split, not slices: its backward is one cat, where each slice's would zero-fill a
+        # full (..., N, D + 3) float64 gradient
+        S, A, Dsum, S2 = sums.split([D, 1, 1, 1], dim=-1)
         spread = (S2 - (S * S).sum(dim=-1, keepdim=True) / A.clamp_min(1e-300)).clamp_min(0.0)
         m = _midpoint_from_sums(S, A, Dsum, spread, nb.total_weight(ww, xw), cw).to(x.dtype)
     else:
@@ -364,7 +365,7 @@ def _midpoint_exact(x: Tensor, r: Tensor, nb: Neighbourhoods | EdgeList, c: Tens
     D = x.shape[-1]
     invL = 1.0 / ((1.0 - r).clamp_min(eps / 2) * (1.0 + r))
     g = nb.gather(torch.cat([x, invL, invL * (1 + r * r)], dim=-1))  # per edge (..., D + 2)
-    xg, a, d = g[..., :D], g[..., D : D + 1], g[..., D + 1 :]
+    xg, a, d = g.split([D, 1, 1], dim=-1)
     w = nb.w
     if w is not None:
         we = nb.edge_weights(w.to(x.dtype))
