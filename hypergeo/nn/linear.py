@@ -48,11 +48,9 @@ def tangent_bias(manifold: Manifold, u: Tensor, bias: Tensor | None, log: bool =
 def tangent_linear(manifold: Manifold, weight: Tensor, x: Tensor, bias: Tensor | None) -> Tensor:
     r"""The Möbius linear map in its tangent-at-origin form, for any model.
 
-    .. math::
-        h = \exp_0(W \log_0 x), \qquad y = \exp_h\big(P_{0 \to h}(\log_0 b)\big),
-
-    which on the ball is exactly ``(W (x) x) (+) b`` (Möbius addition ``h (+) b =
-    exp_h(P_{0->h} log_0 b)``, Ganea et al. 2018) and on the hyperboloid the same geodesic
+    ``h = exp_0(W log_0 x)``, ``y = exp_h(P_{0->h}(log_0 b))``, which on the ball is exactly
+    ``(W (x) x) (+) b`` (Möbius addition ``h (+) b = exp_h(P_{0->h} log_0 b)``, Ganea et al.
+    2018) and on the hyperboloid the same geodesic
     construction (the same points, read in the other model). ``W`` acts on the Euclidean
     features of :meth:`~hypergeo.Manifold.logmap0_features`; a linear map commutes with
     the factor 2 between the models' origin tangents, so the matrix product part gives the
