@@ -95,9 +95,9 @@ def test_queries_against_other_points_and_broadcast_batch() -> None:
     assert_exact(res, x, y.expand(2, -1, -1), 10, 1.0)
 
 
-def test_certificate_decides_the_path(monkeypatch) -> None:
-    """Separated points are certified by the matrix-product bound alone; near-duplicate
-    clusters denser than k + SPARE are not, and go to the exhaustive search (still exact)."""
+@pytest.fixture
+def exhaustive_rows(monkeypatch) -> list[int]:
+    """The number of rows of each call of the search's exhaustive fallback, recorded."""
     calls: list[int] = []
     original = search_module.exhaustive
     monkeypatch.setattr(
@@ -105,14 +105,20 @@ def test_certificate_decides_the_path(monkeypatch) -> None:
         "exhaustive",
         lambda ops, b, *a: calls.append(b.numel()) or original(ops, b, *a),
     )
+    return calls
+
+
+def test_certificate_decides_the_path(exhaustive_rows: list[int]) -> None:
+    """Separated points are certified by the matrix-product bound alone; near-duplicate
+    clusters denser than k + SPARE are not, and go to the exhaustive search (still exact)."""
     gen = torch.Generator().manual_seed(9)
     for dim in (3, 64):  # DHANet's feature sizes
         x = points("interior", gen, 200, dim, 1.0, torch.float32)
         assert_exact(knn(x, 16, manifold=Lorentz()), x, None, 16, 1.0)
-    assert calls == []
+    assert exhaustive_rows == []
     x = points("clusters", gen, 100, 3, 1.0, torch.float32)
     assert_exact(knn(x, 8, manifold=Lorentz()), x, None, 8, 1.0)
-    assert sum(calls) > 0
+    assert sum(exhaustive_rows) > 0
 
 
 def cluster(gen: torch.Generator, n: int, dim: int, rho: float, spread: float) -> torch.Tensor:
@@ -127,22 +133,18 @@ def cluster(gen: torch.Generator, n: int, dim: int, rho: float, spread: float) -
 
 
 @pytest.mark.parametrize(("rho", "spread"), [(0.0, 1e-3), (0.0, 1e-5), (5.0, 1e-3)])
-def test_tight_clusters_certify_without_the_exhaustive_search(monkeypatch, rho, spread) -> None:
+def test_tight_clusters_certify_without_the_exhaustive_search(
+    exhaustive_rows: list[int], rho: float, spread: float
+) -> None:
     """A tight cloud (DHANet's features at initialisation are one, near the origin) is
     certified by the matrix-product bound as on the ball: the radial term is centred at the
     median radius, so its rounding scales with the cloud's spread, not with 1."""
-    calls: list[int] = []
-    original = search_module.exhaustive
-    monkeypatch.setattr(
-        search_module,
-        "exhaustive",
-        lambda ops, b, *a: calls.append(b.numel()) or original(ops, b, *a),
-    )
     gen = torch.Generator().manual_seed(int(rho) + 1)
     for dim in (3, 64):
         x = cluster(gen, 300, dim, rho, spread)
         assert_exact(knn(x, 16, manifold=Lorentz()), x, None, 16, 1.0)
-    assert sum(calls) <= 6, calls  # of 1200 rows; before the centred form: all of them
+    # of 1200 rows; before the centred form: all of them
+    assert sum(exhaustive_rows) <= 6, exhaustive_rows
 
 
 @pytest.mark.parametrize("regime", ["interior", "far", "clusters", "rays", "tight", "shells"])
