@@ -15,10 +15,10 @@ the ratio table.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
 
 import pytest
 import torch
+from op_table import Ops, op_benchmarks
 from torch import Tensor
 
 import hypergeo
@@ -54,7 +54,7 @@ def data() -> dict[str, Tensor]:
 
 
 # op -> (argument names, hypergeo call, geoopt call or None where geoopt has no such op)
-OPS: dict[str, tuple[tuple[str, ...], Callable[..., Tensor], Callable[..., Tensor] | None]] = {
+OPS: Ops = {
     "dist": (("x", "y"), _H.dist, _G.dist),
     "dist0": (("x",), _H.dist0, _G.dist0),
     "expmap": (("x", "u"), _H.expmap, _G.expmap),
@@ -77,36 +77,4 @@ OPS: dict[str, tuple[tuple[str, ...], Callable[..., Tensor], Callable[..., Tenso
     "centroid": (("xs",), _H.einstein_midpoint, None),
 }
 
-CASES = [
-    pytest.param(op, impl, id=f"{op}-{impl}")
-    for op in OPS
-    for impl in ("hypergeo", "geoopt")
-    if impl == "hypergeo" or OPS[op][2] is not None
-]
-
-
-def _setup(benchmark, data: dict[str, Tensor], op: str, impl: str, mode: str, grad: bool):
-    names, ours, theirs = OPS[op]
-    fn = ours if impl == "hypergeo" else theirs
-    args = [data[n].clone().requires_grad_(grad) for n in names]
-    benchmark.group = f"{op} {mode}"
-    benchmark.extra_info["impl"] = impl
-    return fn, args
-
-
-@pytest.mark.parametrize(("op", "impl"), CASES)
-def test_forward(benchmark, data: dict[str, Tensor], op: str, impl: str) -> None:
-    fn, args = _setup(benchmark, data, op, impl, "fwd", grad=False)
-    out = benchmark(fn, *args)
-    assert bool(torch.isfinite(out).all())
-
-
-@pytest.mark.parametrize(("op", "impl"), CASES)
-def test_forward_backward(benchmark, data: dict[str, Tensor], op: str, impl: str) -> None:
-    fn, args = _setup(benchmark, data, op, impl, "fwd+bwd", grad=True)
-
-    def step() -> tuple[Tensor, ...]:
-        return torch.autograd.grad(fn(*args).sum(), args, allow_unused=True)
-
-    grads = benchmark(step)
-    assert all(g is None or bool(torch.isfinite(g).all()) for g in grads)
+test_forward, test_forward_backward = op_benchmarks(OPS, allow_unused=True)

@@ -9,10 +9,9 @@ neighbourhoods ``(8, 778, 16, 64)`` for the midpoint. The conftest prints the ra
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import pytest
 import torch
+from op_table import Ops, op_benchmarks
 from torch import Tensor
 
 import hypergeo
@@ -46,7 +45,7 @@ _H = hypergeo.PoincareBall(1.0)
 _G = geoopt.PoincareBall(1.0)
 
 # op -> (argument names, hypergeo call, geoopt call or None where geoopt has no such op)
-OPS: dict[str, tuple[tuple[str, ...], Callable[..., Tensor], Callable[..., Tensor] | None]] = {
+OPS: Ops = {
     "mobius_add": (("x", "y"), _H.mobius_add, _G.mobius_add),
     "mobius_scalar_mul": (("r", "x"), _H.mobius_scalar_mul, _G.mobius_scalar_mul),
     "mobius_matvec": (("M", "x"), _H.mobius_matvec, _G.mobius_matvec),
@@ -76,36 +75,4 @@ OPS: dict[str, tuple[tuple[str, ...], Callable[..., Tensor], Callable[..., Tenso
     "klein_to_poincare": (("x",), _H.klein_to_poincare, None),
 }
 
-CASES = [
-    pytest.param(op, impl, id=f"{op}-{impl}")
-    for op in OPS
-    for impl in ("hypergeo", "geoopt")
-    if impl == "hypergeo" or OPS[op][2] is not None
-]
-
-
-def _setup(benchmark, data: dict[str, Tensor], op: str, impl: str, mode: str, grad: bool):
-    names, ours, theirs = OPS[op]
-    fn = ours if impl == "hypergeo" else theirs
-    args = [data[n].clone().requires_grad_(grad) for n in names]
-    benchmark.group = f"{op} {mode}"
-    benchmark.extra_info["impl"] = impl
-    return fn, args
-
-
-@pytest.mark.parametrize(("op", "impl"), CASES)
-def test_forward(benchmark, data: dict[str, Tensor], op: str, impl: str) -> None:
-    fn, args = _setup(benchmark, data, op, impl, "fwd", grad=False)
-    out = benchmark(fn, *args)
-    assert bool(torch.isfinite(out).all())
-
-
-@pytest.mark.parametrize(("op", "impl"), CASES)
-def test_forward_backward(benchmark, data: dict[str, Tensor], op: str, impl: str) -> None:
-    fn, args = _setup(benchmark, data, op, impl, "fwd+bwd", grad=True)
-
-    def step() -> tuple[Tensor, ...]:
-        return torch.autograd.grad(fn(*args).sum(), args)
-
-    grads = benchmark(step)
-    assert all(bool(torch.isfinite(g).all()) for g in grads)
+test_forward, test_forward_backward = op_benchmarks(OPS)
