@@ -31,6 +31,7 @@ from collections.abc import Callable
 
 import mpmath
 import torch
+from accuracy import Ops, _fmt, _mp_add, _rel, _unit
 from torch import Tensor
 
 from hypergeo import lorentz as L
@@ -99,13 +100,6 @@ def mp_lorentz_transp(x: Tensor, y: Tensor, v: Tensor) -> Tensor:
     return torch.tensor(out, dtype=torch.float64)
 
 
-def _mp_add(a: list, b: list) -> list:
-    ab = mpmath.fsum(s * t for s, t in zip(a, b, strict=True))
-    a2, b2 = mpmath.fsum(t * t for t in a), mpmath.fsum(t * t for t in b)
-    den = 1 + 2 * ab + a2 * b2
-    return [((1 + 2 * ab + b2) * s + (1 - a2) * t) / den for s, t in zip(a, b, strict=True)]
-
-
 def mp_ball_logmap(x: Tensor, y: Tensor) -> Tensor:
     out = []
     for a, b in zip(x.tolist(), y.tolist(), strict=True):
@@ -145,8 +139,6 @@ def mp_lorentz_dist_to(x: list, y: Tensor) -> float:
 # --------------------------------------------------------------------------------------------
 # the libraries
 # --------------------------------------------------------------------------------------------
-
-Ops = dict[str, Callable[..., Tensor]]
 
 
 def libraries() -> dict[str, Ops]:
@@ -192,11 +184,6 @@ BALL: Ops = {
 # --------------------------------------------------------------------------------------------
 
 
-def _unit(n: int, dim: int, gen: torch.Generator) -> Tensor:
-    v = torch.randn(n, dim, generator=gen, dtype=torch.float64)
-    return v / torch.linalg.vector_norm(v, dim=-1, keepdim=True)
-
-
 def _at(r: float, dirs: Tensor) -> Tensor:
     r64 = torch.tensor(r, dtype=torch.float64)
     return torch.cat([torch.cosh(r64).expand(dirs.shape[0], 1), torch.sinh(r64) * dirs], dim=-1)
@@ -222,19 +209,10 @@ def _ball_ok(*ps: Tensor) -> bool:
     return inside and apart
 
 
-def _rel(value: Tensor, ref: Tensor) -> Tensor:
-    err = (value.double() - ref).abs() / ref.abs()
-    return torch.where(torch.isfinite(value.double()), err, torch.full_like(err, float("inf")))
-
-
 def _rowrel(out: Tensor, ref: Tensor) -> Tensor:
     err = torch.linalg.vector_norm(out.double() - ref, dim=-1)
     err = err / torch.linalg.vector_norm(ref, dim=-1)
     return torch.where(torch.isfinite(out).all(-1), err, torch.full_like(err, float("inf")))
-
-
-def _fmt(t: Tensor) -> str:
-    return "inf/NaN" if not torch.isfinite(t) else f"{float(t):.1e}"
 
 
 def _cell(e: Tensor) -> str:
