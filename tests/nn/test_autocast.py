@@ -48,6 +48,16 @@ def _rel(a: torch.Tensor, b: torch.Tensor) -> float:
     return float((a.float() - b).detach().norm() / b.detach().norm())
 
 
+def assert_float32_islands(ops: dict) -> None:
+    """Each op gives under bfloat16 autocast exactly (dtype and bits) what it gives outside."""
+    for name, op in ops.items():
+        ref = op()
+        with torch.autocast(**BF16):
+            got = op()
+        assert got.dtype == ref.dtype, name
+        assert torch.equal(got, ref), name
+
+
 def test_manifold_ops_are_float32_islands() -> None:
     x = random_points(BALL, 2, 200, 16, scale=1.5)  # out to s|x| ~ 0.999
     y = random_points(BALL, 2, 50, 16, scale=1.5, seed=1)
@@ -67,12 +77,7 @@ def test_manifold_ops_are_float32_islands() -> None:
             x, hypergeo.knn_indices(x, 6, manifold=BALL), manifold=BALL
         ),
     }
-    for name, op in ops.items():
-        ref = op()
-        with torch.autocast(**BF16):
-            got = op()
-        assert got.dtype == ref.dtype, name
-        assert torch.equal(got, ref), name
+    assert_float32_islands(ops)
 
 
 def test_half_inputs_under_autocast_are_computed_in_float32() -> None:
@@ -107,12 +112,7 @@ def test_hyperboloid_ops_are_float32_islands() -> None:
         ),
         "expmap0_features": lambda: H.expmap0_features(y[0, :5, 1:]),
     }
-    for name, op in ops.items():
-        ref = op()
-        with torch.autocast(**BF16):
-            got = op()
-        assert got.dtype == ref.dtype, name
-        assert torch.equal(got, ref), name
+    assert_float32_islands(ops)
     with torch.autocast(**BF16):  # half inputs: searched in float32
         idx = hypergeo.knn_indices(x.bfloat16(), 5, manifold=H)
     assert idx.shape == (2, 200, 5)
