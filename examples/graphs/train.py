@@ -22,6 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from hypergeo import Manifold
 from hypergeo.graph import negative_sampling
 from hypergeo.nn import FermiDiracDecoder
 from hypergeo.optim import RiemannianAdam
@@ -46,6 +47,7 @@ __all__ = [
     "Result",
     "evaluate",
     "fit",
+    "param_groups",
     "prepare",
     "shard",
     "train_one_epoch",
@@ -162,6 +164,18 @@ def _link_negatives(link: LinkTask, num_nodes: int, count: int, gen: torch.Gener
         pick = torch.randint(link.train_neg_pool.shape[1], (count,), generator=gen)
         return link.train_neg_pool[:, pick]
     return negative_sampling(link.edge_index, num_nodes, count, generator=gen)
+
+
+def param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]:
+    """The optimiser's groups: weight decay on every parameter but the manifolds' own (a
+    learnable curvature's ``raw_c``), which get none. Decay pulls ``raw_c`` to 0, i.e.
+    ``c = softplus(0) = ln 2``, whatever the loss wants (HGCN's code never trains its
+    curvatures, so it never decays them either)."""
+    own = {id(p) for m in model.modules() if isinstance(m, Manifold) for p in m.parameters()}
+    decayed = [p for p in model.parameters() if id(p) not in own]
+    free = [p for p in model.parameters() if id(p) in own]
+    groups = [{"params": decayed, "weight_decay": weight_decay}]
+    return groups + ([{"params": free, "weight_decay": 0.0}] if free else [])
 
 
 def _reduction(count: int, world: int) -> tuple[str, float]:
@@ -296,7 +310,7 @@ def fit(data: GraphData, cfg: Config, prob: Problem | None = None) -> Result:
     )
     model = build_model(cfg.model, spec)
     dec = FermiDiracDecoder(model.manifold, cfg.r, cfg.t) if cfg.task == "lp" else None
-    optimizer = RiemannianAdam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    optimizer = RiemannianAdam(param_groups(model, cfg.weight_decay), lr=cfg.lr)
     # one process: the Objective itself; world > 1: in DDP (gradients averaged over ranks)
     objective = distributed.wrap(Objective(model, dec, prob, cfg), cfg.world)
     best, best_val, best_test, best_epoch, counter = -1.0, {}, {}, 0, 0

@@ -8,12 +8,14 @@ import itertools
 import json
 import pickle
 from pathlib import Path
+from typing import Any
 
 import graph_files as gf
 import numpy as np
 import pytest
 import torch
 
+import hypergeo
 from examples.dhanet.files import DataFileError
 from examples.graphs.__main__ import TUNE_GRID, main
 from examples.graphs.data import MissingDataError, load_dataset, missing_files
@@ -439,3 +441,42 @@ def test_flat_baselines_against_dense_formulas() -> None:
     out = gat(torch.eye(n, dtype=torch.float64), e)  # row i: the attention over i's sources
     assert torch.allclose(out.sum(1), torch.ones(n, dtype=torch.float64))
     assert torch.equal(out > 0, a > 0)  # weights exactly on the neighbours and the node itself
+
+
+def test_weight_decay_spares_learnable_curvatures(
+    data_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``fit``'s optimiser decays every weight but the manifolds' own parameters (a learnable
+    ``c``'s ``raw_c``: decay would pull ``c`` to ``softplus(0) = ln 2``), each once."""
+    import examples.graphs.train as train
+    from hypergeo.optim import RiemannianAdam
+
+    seen: list[RiemannianAdam] = []
+
+    def spy(*args: Any, **kwargs: Any) -> RiemannianAdam:
+        seen.append(RiemannianAdam(*args, **kwargs))
+        return seen[-1]
+
+    monkeypatch.setattr(train, "RiemannianAdam", spy)
+    built: list[torch.nn.Module] = []
+
+    def build(name: str, spec: ModelSpec) -> torch.nn.Module:
+        built.append(build_model(name, spec))
+        return built[-1]
+
+    monkeypatch.setattr(train, "build_model", build)
+    data = load_dataset("disease_lp", data_dir)
+    for model in ("hgcn-ball-learnable-c", "hgcn-ball"):
+        train.fit(data, Config(task="lp", model=model, epochs=1, weight_decay=5e-4, seed=0))
+        own = {
+            id(p)
+            for m in built[-1].modules()
+            if isinstance(m, hypergeo.Manifold)
+            for p in m.parameters()
+        }
+        decay = {id(p): g["weight_decay"] for g in seen[-1].param_groups for p in g["params"]}
+        assert len(decay) == sum(len(g["params"]) for g in seen[-1].param_groups)
+        assert set(decay) == {id(p) for p in built[-1].parameters()}
+        assert {decay[i] for i in own} <= {0.0}
+        assert bool(own) == ("learnable" in model)  # one raw_c per layer's curvature
+        assert {d for i, d in decay.items() if i not in own} == {5e-4}
