@@ -19,6 +19,11 @@ about 90 and 100 over that and stay well under what a wrong loss scaling gives, 
 hand on these cases: a mean per (unequal) shard moves the loss curve by ``2.1e-4`` to
 ``1.3e-3`` and the parameters by ``4e-3`` to ``7e-2``; a share without the factor ``world``
 moves the reported loss by ``0.5`` and the parameters by ``2.1e-3`` to ``0.12``.
+
+The learnable-curvature cases run in float64 (features and parameters), with ``RTOL_LOSS_64
+= 1e-12`` and ``RTOL_PARAM_64 = 1e-9``: measured ``4.1e-16`` on the loss curve and ``7.0e-12``
+on the parameters (the curvatures' ``raw_c`` the largest), margins of over 100; in float32
+their undecayed curvature gradients sit at their rounding (see :data:`CASES`).
 """
 
 from __future__ import annotations
@@ -52,24 +57,32 @@ pytestmark = [
 
 RTOL_LOSS = 1e-5
 RTOL_PARAM = 1e-4
+#: The same in float64, for the learnable-curvature cases (see the module docstring).
+RTOL_LOSS_64 = 1e-12
+RTOL_PARAM_64 = 1e-9
 EPOCHS = 6
-#: (task, data set, protocol, model, dropout, weight decay): dropout and learnable
+#: (task, data set, protocol, model, dropout, weight decay, dtype): dropout and learnable
 #: curvatures on the ball and the hyperboloid, HGCN's negatives (from its pool) and fresh
 #: ones (``negative_sampling``); weight decay so that a missing factor ``world`` in the loss
 #: share would show in the parameters (Adam alone is blind to a constant gradient scale).
+#: The learnable-curvature cases run in float64: the example does not decay a curvature, and
+#: on these tiny problems its gradient is a sum of cancelling terms near its float32
+#: rounding, which Adam normalises, so in float32 the two summation orders give curvatures
+#: 1.5e-3 to 6.4e-3 apart (a genuine float32 effect, not a scaling error).
 CASES = [
-    ("lp", "disease_lp", "hgcn", "hgcn-ball-learnable-c", 0.2, 1e-3),
-    ("lp", "disease_lp", "fixed", "dhgc-hyperboloid", 0.0, 0.0),
-    ("nc", "disease_nc", "hgcn", "hgcn-hyperboloid-learnable-c", 0.2, 1e-3),
-    ("nc", "cora", "fixed", "gcn", 0.5, 5e-4),
+    ("lp", "disease_lp", "hgcn", "hgcn-ball-learnable-c", 0.2, 1e-3, torch.float64),
+    ("lp", "disease_lp", "fixed", "dhgc-hyperboloid", 0.0, 0.0, torch.float32),
+    ("nc", "disease_nc", "hgcn", "hgcn-hyperboloid-learnable-c", 0.2, 1e-3, torch.float64),
+    ("nc", "cora", "fixed", "gcn", 0.5, 5e-4, torch.float32),
 ]
 
 
 def _problem(data_dir: Path, case: tuple[Any, ...]) -> tuple[Any, Config, Problem]:
     """The case's data, config and problem; NC drops one training node so that the two
     shards are unequal (35 LP positives are already odd), where a mean per shard is wrong."""
-    task, name, protocol, model, dropout, wd = case
+    task, name, protocol, model, dropout, wd, dtype = case
     data = load_dataset(name, data_dir, use_feats=name != "disease_nc")
+    data = replace(data, x=data.x.to(dtype))
     cfg = Config(task, protocol, model, seed=3, epochs=EPOCHS, dropout=dropout, weight_decay=wd)
     prob = prepare(data, cfg)
     if prob.node is not None:
@@ -90,10 +103,13 @@ def _run(data_dir: Path, case: tuple[Any, ...], rank: int, world: int) -> dict[s
         return built[-1]
 
     train.build_model = spy  # type: ignore[assignment]
+    default = torch.get_default_dtype()
+    torch.set_default_dtype(case[-1])  # the model's parameters in the case's dtype
     try:
         r = fit(data, replace(cfg, rank=rank, world=world), prob)
     finally:
         train.build_model = build  # type: ignore[assignment]
+        torch.set_default_dtype(default)
     params = {k: v.detach().clone() for k, v in built[0].state_dict().items()}
     return {"losses": r.losses, "params": params, "best": r.best_epoch, "val": r.val}
 
@@ -163,20 +179,23 @@ def test_two_process_curve_equals_one_process(
     runs: dict[str, list[dict[str, Any]]], i: int
 ) -> None:
     one, r0, r1 = runs["one"][i], runs["rank0"][i], runs["rank1"][i]
+    wide = CASES[i][-1] == torch.float64
+    rtol_loss, rtol_param = (RTOL_LOSS_64, RTOL_PARAM_64) if wide else (RTOL_LOSS, RTOL_PARAM)
     curve = torch.tensor(one["losses"], dtype=torch.float64)
     assert curve.numel() == EPOCHS and bool(torch.isfinite(curve).all())
     assert bool((curve[1:] != curve[0]).any())  # it trains: the curve moves
     # the global loss is reduced across ranks: both ranks hold the same curve
     assert r0["losses"] == r1["losses"]
     two = torch.tensor(r0["losses"], dtype=torch.float64)
-    assert float(((two - curve).abs() / curve.abs()).max()) < RTOL_LOSS
+    assert float(((two - curve).abs() / curve.abs()).max()) < rtol_loss
     # all-reduced gradients, one optimiser step each: the same parameters on both ranks
     # (bit for bit: a sum of two gradients is the same sum on both ranks, addition commutes)
     # and, up to rounding, the one-process ones
     assert r0["params"].keys() == one["params"].keys()
     for k, p in one["params"].items():
         assert torch.equal(r0["params"][k], r1["params"][k]), k
-        assert _rel(r0["params"][k], p) < RTOL_PARAM, k
+        assert r0["params"][k].dtype == p.dtype
+        assert _rel(r0["params"][k], p) < rtol_param, k
     # model selection agrees on the ranks (rank 0's validation score decides)
     assert r0["best"] == r1["best"] and r0["val"] == r1["val"]
 
