@@ -62,8 +62,10 @@ ALGORITHMS = ("auto", "brute", "kd_tree")
 #: at 1 and 2 threads; in 5-D it only broke even up to 131072 points, so brute force there).
 CROSSOVER = {1: 4096, 2: 4096, 3: 8192, 4: 32768}
 
-#: Slots per block of the brute-force stage (a subtree: a power of two times the leaf).
+#: Query slots per block of the brute-force stage (a subtree: a power of two times the leaf).
 BLOCK = 256
+#: Reference slots each query block is searched against in the brute-force stage.
+REF_BLOCK = 256
 #: Query slots per chunk of the traversal (bounds its memory).
 QUERY_CHUNK = 2**14
 #: Candidate points per sub-block of the re-rank and of the bounds (their tensors stay within
@@ -241,7 +243,7 @@ class _Search:
             self.own = torch.where(mine, slot + base, -1).reshape(-1)
         # the query and reference blocks (levels of the two trees) and their pairing
         self.lq = _levels(tq, BLOCK)
-        self.lr = _levels(tr, BLOCK)
+        self.lr = _levels(tr, REF_BLOCK)
         self.partner = self._partners()  # (B, 2^lq) reference node of each query block
         # the level where the traversal stops splitting the query side
         self.qstop = tq.depth if tq.z.shape[-1] <= ROW_DIMS else self.lq
@@ -273,21 +275,28 @@ class _Search:
 
     def results(self) -> tuple[Tensor, Tensor, Tensor]:
         """``(idx, aux, t): (B, N, k)`` in the order of the points (``idx`` indices into
-        ``y``)."""
+        ``y``): each point's row read from its query slot (one gather per tensor); rows of
+        invalid queries hold index 0, ``aux`` 0 and score ``inf``."""
         tq, tr, k, B, N, M = self.tq, self.tr, self.k, self.B, self.N, self.M
         dev = self.t.device
-        out = torch.zeros(B * N, k, dtype=torch.int64, device=dev)
-        out_aux = torch.zeros(B * N, k, dtype=self.aux.dtype, device=dev)
-        out_t = torch.full((B * N, k), math.inf, dtype=self.t.dtype, device=dev)
-        rows = tq.valid.reshape(-1).nonzero().squeeze(-1)  # flat query slots of real rows
-        dst = (rows // tq.slots) * N + tq.order.reshape(-1).index_select(0, rows)
-        idx = self.idx.view(-1, k).index_select(0, rows)
-        flat = idx + (rows // tq.slots * tr.slots).view(-1, 1)  # flat reference slots
-        ref = tr.order.reshape(-1).index_select(0, flat.view(-1)).view(-1, k).clamp_max_(M - 1)
-        out.index_copy_(0, dst, ref)
-        out_aux.index_copy_(0, dst, self.aux.view(-1, k).index_select(0, rows))
-        out_t.index_copy_(0, dst, self.t.view(-1, k).index_select(0, rows))
-        return out.view(B, N, k), out_aux.view(B, N, k), out_t.view(B, N, k)
+        Sq = tq.slots
+        # the flat query slot of every point (each of the N points has one slot)
+        inv = torch.empty(B, N + 1, dtype=torch.int64, device=dev)
+        inv.scatter_(1, tq.order, torch.arange(Sq, device=dev).expand(B, Sq))  # padding -> N
+        src = (inv[:, :N] + (torch.arange(B, device=dev) * Sq).view(B, 1)).reshape(-1)
+        flat = self.idx.view(-1, k).index_select(0, src)  # reference slots, per batch element
+        flat += (torch.arange(B, device=dev) * tr.slots).repeat_interleave(N).view(-1, 1)
+        out = tr.order.reshape(-1).index_select(0, flat.view(-1)).view(B, N, k)
+        out = out.clamp_max_(M - 1)
+        out_aux = self.aux.view(-1, k).index_select(0, src).view(B, N, k)
+        out_t = self.t.view(-1, k).index_select(0, src).view(B, N, k)
+        mine = _rows(tq.valid, _batch_ids(B, N, dev), inv[:, :N])  # the searched rows
+        if not bool(mine.all()):
+            gone = ~mine.unsqueeze(-1)
+            out.masked_fill_(gone, 0)
+            out_aux.masked_fill_(gone, 0.0)
+            out_t.masked_fill_(gone, math.inf)
+        return out, out_aux, out_t
 
     # ---------------------------------------------------------------------------- blocks
 
@@ -299,8 +308,8 @@ class _Search:
         B, nb = self.B, 1 << self.lq
         dev = tq.lo.device
         nodes = torch.arange(nb, device=dev) + nb
-        if self.same:
-            return nodes.expand(B, nb)
+        if self.same:  # the block's ancestor at the reference level
+            return (nodes >> max(0, self.lq - self.lr)).expand(B, nb)
         lo, hi = tq.lo[:, nb : 2 * nb], tq.hi[:, nb : 2 * nb]  # (B, nb, Dz)
         centre = torch.where(torch.isfinite(lo) & torch.isfinite(hi), 0.5 * (lo + hi), 0.0)
         base = (torch.arange(B, device=dev) * tr.count.shape[1]).view(B, 1)
@@ -336,7 +345,7 @@ class _Search:
             yb = self.ys.reshape(B * nrb, wr, n).index_select(0, rb)
             vb = tr.valid.reshape(B * nrb, wr).index_select(0, rb)
             cols = None
-            if self.own is not None and not self.same:
+            if self.own is not None and not (self.same and self.lr == self.lq):
                 start = (bb * tr.slots + first[bb, qb]).view(-1, 1)
                 rs = self.own.view(B * nb, wq)[b0:b1] - start
                 inside = (rs >= 0) & (rs < wr) & (self.own.view(B * nb, wq)[b0:b1] >= 0)
@@ -347,7 +356,9 @@ class _Search:
             if kk < 1:
                 return
             idx, aux, t = search(xb, yb, kk, self.ranking, self.exclude_self, None, vb, cols)
-            idx = idx + first[bb, qb].view(-1, 1, 1)
+            # the padding column (a row with fewer than k candidates: score inf) -> a slot
+            # of the block, so that every index stays in range
+            idx = idx.clamp_max_(wr - 1) + first[bb, qb].view(-1, 1, 1)
             rows = slice(b0 * wq, b1 * wq)
             self.idx.view(B * tq.slots, k)[rows, :kk] = idx.view(-1, kk)
             self.aux.view(B * tq.slots, k)[rows, :kk] = aux.view(-1, kk)

@@ -20,8 +20,10 @@ from torch import Tensor
 
 __all__ = ["smallest_k"]
 
-#: Slices per strided block (8: one pass over the scores, ``8 k`` candidates per row).
-BLOCK = 8
+#: Slices per strided block, largest first: the first with at least ``2 k`` blocks is used
+#: (8: ``8 k`` candidates per row; 4 for rows of ``8 k`` to ``16 k`` scores, 1.3x faster than
+#: ``topk`` on 256 scores, ``k = 20``, measured on the CPU box; below, plain ``topk``).
+BLOCKS = (8, 4)
 
 
 def smallest_k(scores: Tensor, k: int) -> tuple[Tensor, Tensor]:
@@ -37,20 +39,21 @@ def smallest_k(scores: Tensor, k: int) -> tuple[Tensor, Tensor]:
         raise ValueError(
             f"k must be in [1, {M}] for scores of shape {tuple(scores.shape)}, got {k}"
         )
-    n = M // BLOCK
-    if n < 2 * k:
+    b = next((b for b in BLOCKS if M // b >= 2 * k), None)
+    if b is None:
         return scores.topk(k, dim=-1, largest=False, sorted=False)
-    full = n * BLOCK
-    view = scores[..., :full].unflatten(-1, (BLOCK, n))  # (..., BLOCK, n): slice t, block j
+    n = M // b
+    full = n * b
+    view = scores[..., :full].unflatten(-1, (b, n))  # (..., b, n): slice t, block j
     _, blocks = smallest_k(view.amin(dim=-2), k)  # (..., k) in [0, n)
     lead = blocks.shape[:-1]
     # the chosen blocks' scores, position p -> slice p // k of block blocks[p % k]
-    cand = view.gather(-1, blocks.unsqueeze(-2).expand(*lead, BLOCK, k)).flatten(-2)
+    cand = view.gather(-1, blocks.unsqueeze(-2).expand(*lead, b, k)).flatten(-2)
     if full < M:
         cand = torch.cat([cand, scores[..., full:]], dim=-1)
     values, pos = cand.topk(k, dim=-1, largest=False, sorted=False)
     cols = torch.div(pos, k, rounding_mode="floor") * n + blocks.gather(-1, pos.remainder(k))
     if full < M:
-        in_tail = pos >= BLOCK * k
-        cols = torch.where(in_tail, pos - BLOCK * k + full, cols)
+        in_tail = pos >= b * k
+        cols = torch.where(in_tail, pos - b * k + full, cols)
     return values, cols

@@ -42,18 +42,22 @@ MODELS = {
 
 @pytest.fixture
 def tiny(monkeypatch):
-    """Leaves of 4, blocks of 16 and chunks of a few dozen: many of each on small clouds."""
+    """Leaves of 4, query blocks of 16 searched against reference blocks of 64 and chunks of
+    a few dozen: many of each on small clouds."""
     monkeypatch.setattr(I, "LEAF_SIZE", 4)
     monkeypatch.setattr(S, "BLOCK", 16)
+    monkeypatch.setattr(S, "REF_BLOCK", 64)
     monkeypatch.setattr(S, "QUERY_CHUNK", 128)
     monkeypatch.setattr(S, "COLLECT_PAIRS", 256)
     monkeypatch.setattr(S, "RERANK_PAIRS", 256)
 
 
-@pytest.fixture(params=["default", "tiny"])
-def config(request):
-    if request.param == "tiny":
+@pytest.fixture(params=["default", "tiny", "tiny-equal-blocks"])
+def config(request, monkeypatch):
+    if request.param.startswith("tiny"):
         request.getfixturevalue("tiny")
+    if request.param == "tiny-equal-blocks":  # each query block against itself
+        monkeypatch.setattr(S, "REF_BLOCK", 16)
     return request.param
 
 

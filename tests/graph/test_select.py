@@ -7,7 +7,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hypergeo.graph.select import BLOCK, smallest_k
+from hypergeo.graph.select import BLOCKS, smallest_k
 
 
 def _check(scores: torch.Tensor, k: int) -> None:
@@ -42,24 +42,29 @@ def test_matches_topk_with_ties_and_infinities(
     _check(scores, k)
 
 
-@pytest.mark.parametrize("shape", [(4, 778, 778), (2, 50, 4096), (3, 5, 330)])
+@pytest.mark.parametrize("shape", [(4, 778, 778), (2, 50, 4096), (3, 5, 330), (16, 256, 256)])
 @pytest.mark.parametrize("k", [1, 16, 20])
 def test_the_kernel_sizes_of_the_search(shape: tuple[int, ...], k: int) -> None:
     scores = torch.rand(shape, generator=torch.Generator().manual_seed(0))
-    assert shape[-1] // BLOCK >= 2 * k  # the blocked path, recursing for 4096
+    # the blocked path (8 slices; 4 for the KD-tree's 256-score blocks; recursing for 4096)
+    assert shape[-1] // BLOCKS[-1] >= 2 * k
     _check(scores, k)
 
 
-def test_the_smallest_are_found_wherever_they_lie() -> None:
+@pytest.mark.parametrize("slices", BLOCKS)
+def test_the_smallest_are_found_wherever_they_lie(slices: int) -> None:
     # all k smallest in one strided block, partly in the tail, or in the first slice only
-    m, k = 8 * 125 + 3, 8
-    n = m // BLOCK
-    tail_and_more = torch.tensor([m - 3, m - 2, m - 1, 5, 6, 7, 8, 9])
-    for cols in (3 + n * torch.arange(k), tail_and_more, torch.arange(k)):
+    k = 8
+    m = slices * (2 * k + 1) + 3 if slices == BLOCKS[-1] else slices * 125 + 3
+    n = m // slices
+    # the path under test: the first slice count with 2 k blocks is `slices`
+    assert next(b for b in BLOCKS if m // b >= 2 * k) == slices
+    tail = torch.tensor([m - 3, m - 2, m - 1, 5, 6, 7, 8, 9])
+    for cols in (3 + n * torch.arange(min(k, slices)), tail, torch.arange(k)):
         scores = torch.ones(2, m)
-        scores[:, cols] = -torch.arange(k, dtype=torch.float32)
+        scores[:, cols] = -torch.arange(cols.numel(), dtype=torch.float32)
         _, idx = smallest_k(scores, k)
-        assert set(idx[0].tolist()) == set(cols.tolist())
+        assert set(cols.tolist()) <= set(idx[0].tolist())
 
 
 def test_bad_k() -> None:
