@@ -355,6 +355,8 @@ class _Search:
             kk = min(k, yb.shape[1] - e)
             if kk < 1:
                 return
+            if cols is None and bool(vb.all()):  # no padding here: no mask pass over the scores
+                vb = None
             idx, aux, t = search(xb, yb, kk, self.ranking, self.exclude_self, None, vb, cols)
             # the padding column (a row with fewer than k candidates: score inf) -> a slot
             # of the block, so that every index stays in range
@@ -554,13 +556,15 @@ class _Search:
         wx = None if ch.wx is None else _take(tq.w, row).view(m, 1).expand(m, Lr)  # type: ignore[arg-type]
         wy = None if ch.wy is None else self._leaf_w.index_select(0, leaf)  # (m, Lr)
         lbp = I.distance_lower_bound(dist, wx, wy, ch, zl.shape[-1])
-        good = lbp < self.hi.index_select(0, row).repeat_interleave(Lr).view(m, Lr)
+        good = lbp < self.hi.index_select(0, row).view(m, 1)
         good &= self._leaf_valid.index_select(0, leaf)
-        slot = leaf.view(m, 1) * Lr + torch.arange(Lr, device=dev)  # flat reference slot
-        if self.own is not None:
-            good &= slot != self.own.index_select(0, row).view(m, 1)
+        if self.own is not None:  # the row's own point, by its position in the leaf
+            mine = self.own.index_select(0, row) - leaf * Lr  # in [0, Lr) when in this leaf
+            good &= torch.arange(Lr, device=dev) != mine.view(m, 1)
         good = good.view(-1).nonzero().squeeze(-1)
-        return row.repeat_interleave(Lr).index_select(0, good), slot.view(-1).index_select(0, good)
+        pair_of, pos = good // Lr, good % Lr
+        slot = leaf.index_select(0, pair_of) * Lr + pos  # flat reference slot
+        return row.index_select(0, pair_of), slot
 
     def _union(self, pairs: _Pairs) -> None:
         """Higher dimension: each query block (level ``lq``) against the union of its
