@@ -20,6 +20,7 @@ from . import validation as V
 
 __all__ = [
     "BLOCK_ELEMS",
+    "FLOAT32_GAIN",
     "RERANK_ELEMS",
     "direct_norm",
     "dot",
@@ -40,6 +41,11 @@ BLOCK_ELEMS = 2**23
 #: Coordinates per sub-block of the exact re-rank (4 MiB of float32: within a CPU's last-level
 #: cache; 1 MiB blocks measured 10-20% slower at DHANet sizes, from the Python loop).
 RERANK_ELEMS = 2**20
+#: Largest factor by which a one-product midpoint's cancelling shortcut may amplify its float32
+#: sums' own relative rounding before the sums are widened to float64 (the float32 tier of
+#: :func:`hypergeo.manifolds.ball.kernels.midpoint_tiers` and
+#: :func:`hypergeo.manifolds.lorentz.kernels.centroid_tiers`; docs/numerics.md).
+FLOAT32_GAIN = 8.0
 
 
 def tiny(dtype: torch.dtype) -> float:

@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 
 from .. import validation as V
+from ..numerics import FLOAT32_GAIN
 from ..numerics import tiny as _tiny
 from ..precision import float32_math
 from . import math as P
@@ -110,21 +111,54 @@ def _exp0_add(u: Tensor, b: Tensor, c: Tensor, log: bool, explicit: bool | None 
     return P._project(z, c)  # from the computed norm, so rounding cannot leave the ball
 
 
-def fast_midpoint_plan(dtype: torch.dtype) -> tuple[torch.dtype, float]:
-    """The working dtype and largest ``s|x|`` of the one-gather midpoint for ``dtype`` inputs.
+def midpoint_tiers(dtype: torch.dtype) -> tuple[tuple[torch.dtype, float], ...]:
+    r"""The one-product midpoint's tiers for ``dtype`` inputs: ``(working dtype, largest s|x|)``,
+    cheapest first; beyond the last radius the exact edge-by-edge spread is used.
 
-    The shortcut ``sum a_j |x_j - xbar|^2 = sum a_j |x_j|^2 - A |xbar|^2`` loses about
-    ``4 eps_work / L^2`` (relative, in the denominator) for points with conformal term
-    ``L = 1 - c|x|^2``. Half-precision and float32 inputs are summed in float64 and need
-    ``<= eps`` of the input (``s|x| <= 0.99996`` in float32); float64 inputs need
-    ``<= 1e-12`` (``s|x| <= 0.985``). Beyond, the exact edge-by-edge spread is used.
+    The shortcut ``sum a_j |x_j - xbar|^2 = sum a_j |x_j|^2 - A |xbar|^2`` cancels. If each
+    neighbourhood sum carries a relative rounding ``delta`` (of the sum of its terms'
+    magnitudes: ``(k - 1) u`` for ``k`` terms at unit roundoff ``u``, plus a few ``u`` for the
+    per-point values), then with ``B = sum a_j c|x_j|^2``: the spread is off by at most
+    ``4 delta B / c`` (``delta B / c`` from ``sum a|x|^2``, ``3 delta B / c`` from ``|S|^2 / A``
+    by Cauchy-Schwarz), ``Q = W^2 + 4 c A spread`` by ``16 delta A B`` and the denominator
+    ``sum a (1 + c|x|^2) + sqrt(Q) >= A + B + W`` by ``8 delta A B / W``. With ``A <= W / L``,
+    ``L = 1 - r^2``, ``B <= r^2 A`` (``r`` the largest ``s|x_j|``) the midpoint's relative
+    error from the cancellation is at most
+
+        ``F(r) delta``,  ``F(r) = 8 r^2 / (1 - r^4)``  (``= 2 (cosh rho - 1 / cosh rho)`` at
+        geodesic radius ``rho``; about ``4 r^2 / L`` for a tight cluster),
+
+    on top of the ``~delta`` every float32 weighted sum (the exact path's too) carries.
+
+    - float32 (and half) inputs: float32 sums where ``F(r) <= FLOAT32_GAIN`` (8:
+      ``s|x| <= 0.786``, ``rho <= 2.12``), where the midpoint is within a few ulps of its
+      float32 rounding: measured at the threshold, tight clusters of 4 / 16 / 64 points are
+      within 6 / 7 / 10 ulps (the docs promise 16 for tight clusters); float64 sums out to
+      ``s|x| <= 0.99996`` (``4 eps_64 / L^2 <= eps_32``, the loss in ``Q``);
+    - float64 inputs: float64 sums while ``4 eps_64 / L^2 <= 1e-12`` (``s|x| <= 0.985``).
     """
+    eps64 = torch.finfo(torch.float64).eps
     if dtype == torch.float64:
-        work, target = torch.float64, 1e-12
-    else:
-        work, target = torch.float64, torch.finfo(dtype).eps
-    L_min = math.sqrt(4 * torch.finfo(work).eps / target)
-    return work, math.sqrt(1.0 - L_min)
+        return ((torch.float64, math.sqrt(1.0 - math.sqrt(4 * eps64 / 1e-12))),)
+    g = FLOAT32_GAIN  # r^4 + (8 / g) r^2 - 1 = 0
+    r32 = math.sqrt(math.sqrt(16.0 / (g * g) + 1.0) - 4.0 / g)
+    wide = math.sqrt(1.0 - math.sqrt(4 * eps64 / torch.finfo(dtype).eps))
+    return ((torch.float32, r32), (torch.float64, wide))
+
+
+def fast_midpoint_plan(dtype: torch.dtype) -> tuple[torch.dtype, float]:
+    """The widest one-product tier of :func:`midpoint_tiers`: ``(working dtype, largest s|x|)``
+    (float64 sums for every input dtype); beyond it, the exact edge-by-edge spread."""
+    return midpoint_tiers(dtype)[-1]
+
+
+def midpoint_work_dtype(dtype: torch.dtype, r_max: float) -> torch.dtype | None:
+    """The working dtype of the first tier of :func:`midpoint_tiers` whose radius holds
+    ``r_max`` (the largest ``s|x|`` of the points), ``None`` for the exact path."""
+    for work, radius in midpoint_tiers(dtype):
+        if r_max <= radius:
+            return work
+    return None
 
 
 @float32_math
@@ -135,26 +169,32 @@ def midpoint_ball(x: Tensor, nb: Neighbourhoods, c: Tensor) -> Tensor:
     ``a_j = w_j / L_j``, ``A = sum a_j``, ``W = sum w_j``, ``S = sum a_j x_j``,
     ``xbar = S / A``: ``m = 2 S / (sum a_j (1 + c|x_j|^2) + sqrt(W^2 + 4 c A sum a_j
     |x_j - xbar|^2))``, projected. All per-point factors are computed once per point. When
-    every point has ``s|x|`` within :func:`fast_midpoint_plan`'s radius, the neighbourhood
-    sums are one sparse product (:func:`neighbour_sum`, or one ``index_add`` over an edge
-    list) of ``[x/L, 1/L, (1 + c|x|^2)/L, |x|^2/L]`` in float64 and the spread is
-    ``sum a|x|^2 - A|xbar|^2``; otherwise the spread is summed edge by edge in the input dtype.
+    every point has ``s|x|`` within a radius of :func:`midpoint_tiers` (a host-side check,
+    eager only), the neighbourhood sums are one sparse product (:func:`neighbour_sum`, or one
+    ``index_add`` over an edge list) of ``[x/L, 1/L, |x|^2/L]`` in that tier's dtype (float32
+    near the origin, else float64), ``sum a (1 + c|x|^2) = A + c sum a|x|^2`` and the spread is
+    ``sum a|x|^2 - A|xbar|^2``; otherwise (and in compiled graphs) the spread is summed edge
+    by edge in the input dtype.
     """
-    work, r_fast = fast_midpoint_plan(x.dtype)
     s = c.sqrt()
     r = s * torch.linalg.vector_norm(x, dim=-1, keepdim=True)
     # compiled graphs take the exact path (no host-side choice; equal to rounding)
-    if V.eager() and (r.numel() == 0 or bool(r.max() <= r_fast)):
+    work = None
+    if V.eager():
+        work = midpoint_work_dtype(x.dtype, float(r.detach().max()) if r.numel() else 0.0)
+    if work is not None:
         xw, cw, rw = x.to(work), c.to(work), r.to(work)
         ww = None if nb.w is None else nb.w.to(work)
         invL = 1.0 / ((1.0 - rw) * (1.0 + rw))
-        per_point = torch.cat([invL * xw, invL, invL * (1 + rw * rw), invL * (rw * rw) / cw], -1)
-        sums = nb.sum(per_point, ww)  # (..., N, D + 3)
+        per_point = torch.cat([invL * xw, invL, invL * (rw * rw) / cw], -1)
+        sums = nb.sum(per_point, ww)  # (..., N, D + 2)
         D = x.shape[-1]
         # split, not slices: its backward is one cat, where each slice's would zero-fill a
-        # full (..., N, D + 3) float64 gradient
-        S, A, Dsum, S2 = sums.split([D, 1, 1, 1], dim=-1)
-        spread = (S2 - (S * S).sum(dim=-1, keepdim=True) / A.clamp_min(1e-300)).clamp_min(0.0)
+        # full (..., N, D + 2) gradient
+        S, A, S2 = sums.split([D, 1, 1], dim=-1)
+        floor = 1e-300 if work == torch.float64 else torch.finfo(work).tiny
+        spread = (S2 - (S * S).sum(dim=-1, keepdim=True) / A.clamp_min(floor)).clamp_min(0.0)
+        Dsum = A + cw * S2  # sum a (1 + c|x|^2): non-negative terms, no cancellation
         m = _midpoint_from_sums(S, A, Dsum, spread, nb.total_weight(ww, xw), cw).to(x.dtype)
     else:
         m = _midpoint_exact(x, r, nb, c)

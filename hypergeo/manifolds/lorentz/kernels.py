@@ -15,6 +15,7 @@ import torch
 from torch import Tensor
 
 from .. import validation as V
+from ..numerics import FLOAT32_GAIN
 from ..precision import float32_math
 from . import math as L
 
@@ -22,18 +23,50 @@ if TYPE_CHECKING:
     from ..neighbourhoods import Neighbourhoods
 
 
-def fast_centroid_limit(dtype: torch.dtype) -> tuple[torch.dtype, float]:
-    """The working dtype and the largest ``C = cosh(s r)`` of the one-product centroid.
+def centroid_tiers(dtype: torch.dtype) -> tuple[tuple[torch.dtype, float], ...]:
+    r"""The one-product centroid's tiers for ``dtype`` inputs: ``(working dtype, largest C)``
+    with ``C = cosh(s r) = sqrt(1 + c|x_s|^2)``, cheapest first; beyond the last, the exact
+    edge-by-edge centroid (:func:`hypergeo.lorentz.centroid`'s non-negative terms).
 
-    The shortcut ``M = C_p (mean C - C_p) / 2`` (below) cancels like ``eps_work C^2`` relative to
-    the output, so float32 and half inputs summed in float64 need ``C <= sqrt(eps / (4
-    eps_64))`` (``s r <= 10`` for float32); float64 inputs, whose sums cannot be widened,
-    need ``C <= sqrt(1e-12 / (4 eps_64))`` (``s r <= 3.5``). Beyond, the exact edge-by-edge
-    centroid (:func:`hypergeo.lorentz.centroid`'s non-negative terms) is used.
+    The shortcut ``M = C_p (mean C - C_p) / 2`` cancels: with a relative rounding ``delta`` in
+    each neighbourhood sum (``(k - 1) u`` for ``k`` terms, plus a few ``u`` per point),
+    ``mean C`` is off by ``delta C`` and ``C_p = sqrt(1 + c|xbar_s|^2)`` by ``delta (C^2 - 1) /
+    C_p``, so ``M`` by about ``delta C^2``; ``mu_s = xbar_s / sqrt(1 + 4 M + 4 (M / C_p)^2)``
+    then carries a relative error of at most ``2 Delta M``, i.e.
+
+        ``F(C) delta``,  ``F(C) = 2 C^2``  (``C`` the largest of the points; a tight cluster
+        is the worst case, a wide neighbourhood's ``M`` dilutes it),
+
+    on top of the ``~delta`` of the weighted mean ``xbar_s`` itself.
+
+    - float32 (and half) inputs: float32 sums where ``F(C) <= FLOAT32_GAIN`` (8, as the ball's:
+      ``C <= 2``, ``s r <= 1.32``);
+      measured at the threshold, tight clusters of 4 / 16 / 64 points are within 9 / 11 / 19
+      ulps of the spatial part; float64 sums while ``eps_64 C^2 <= eps / 4``
+      (``s r <= 10``);
+    - float64 inputs, whose sums cannot be widened: ``C <= sqrt(1e-12 / (4 eps_64))``
+      (``s r <= 3.5``).
     """
     eps64 = torch.finfo(torch.float64).eps
-    target = 1e-12 if dtype == torch.float64 else torch.finfo(dtype).eps
-    return torch.float64, math.sqrt(target / (4 * eps64))
+    if dtype == torch.float64:
+        return ((torch.float64, math.sqrt(1e-12 / (4 * eps64))),)
+    wide = math.sqrt(torch.finfo(dtype).eps / (4 * eps64))
+    return ((torch.float32, math.sqrt(FLOAT32_GAIN / 2.0)), (torch.float64, wide))
+
+
+def fast_centroid_limit(dtype: torch.dtype) -> tuple[torch.dtype, float]:
+    """The widest one-product tier of :func:`centroid_tiers`: ``(working dtype, largest C =
+    cosh(s r))`` (float64 sums for every input dtype); beyond it, the exact centroid."""
+    return centroid_tiers(dtype)[-1]
+
+
+def centroid_work_dtype(dtype: torch.dtype, C_max: float) -> torch.dtype | None:
+    """The working dtype of the first tier of :func:`centroid_tiers` whose limit holds
+    ``C_max`` (the largest ``cosh(s r)`` of the points), ``None`` for the exact path."""
+    for work, limit in centroid_tiers(dtype):
+        if C_max <= limit:
+            return work
+    return None
 
 
 @float32_math
@@ -45,21 +78,26 @@ def centroid_lorentz(x: Tensor, nb: Neighbourhoods, c: Tensor) -> Tensor:
     :func:`hypergeo.lorentz.centroid` does: ``mu_s = xbar_s / sqrt(1 + 4 M + 4 (M / C_p)^2)``
     with ``xbar_s`` the weighted mean of the spatial parts, ``p`` the point with that spatial
     part and ``M = sum w_j m_j^2 / W`` the mean squared half-chord to ``p``. When every point
-    has ``C = cosh(s r)`` within :func:`fast_centroid_limit`, the sums are one sparse product
-    of ``[x_s, C]`` in float64 and ``M = C_p (sum w C / W - C_p) / 2`` (the identity
-    ``sum w m^2 = (C_p sum w C - W - c W |xbar_s|^2) / 2``); otherwise ``M`` is summed
-    edge by edge from the cancellation-free half-chords (``lorentz._pair``).
+    has ``C = cosh(s r)`` within a limit of :func:`centroid_tiers` (a host-side check, eager
+    only), the sums are one sparse product of ``[x_s, C]`` in that tier's dtype (float32 near
+    the origin, else float64) and ``M = C_p (sum w C / W - C_p) / 2`` (the identity
+    ``sum w m^2 = (C_p sum w C - W - c W |xbar_s|^2) / 2``); otherwise (and in compiled
+    graphs) ``M`` is summed edge by edge from the cancellation-free half-chords
+    (``lorentz._pair``).
     """
-    work, c_fast = fast_centroid_limit(x.dtype)
     s = c.sqrt()
     xs = x[..., 1:]
     D = xs.shape[-1]
-    tiny = torch.finfo(work).tiny
+    work = None
     # compiled graphs take the exact path (no host-side choice; equal to rounding)
     if V.eager():
+        n64 = torch.linalg.vector_norm(xs, dim=-1, keepdim=True, dtype=torch.float64)
+        C64 = L._cosh_r(n64, s.to(torch.float64))
+        work = centroid_work_dtype(x.dtype, float(C64.detach().max()) if C64.numel() else 1.0)
+    if work is not None:
         xw, sw = xs.to(work), s.to(work)
-        C = L._cosh_r(torch.linalg.vector_norm(xw, dim=-1, keepdim=True), sw)
-    if V.eager() and (C.numel() == 0 or bool(C.max() <= c_fast)):
+        C = C64.to(work)
+        tiny = torch.finfo(work).tiny
         ww = None if nb.w is None else nb.w.to(work)
         sums = nb.sum(torch.cat([xw, C], dim=-1), ww)  # (..., N, D + 1)
         W = nb.total_weight(ww, sums)
