@@ -10,7 +10,8 @@ float64 radius. Here:
 - the tier actually switches (which dtype reaches the neighbourhood sums, or the per-edge
   gather of the exact path), for float32 and float64 inputs, dense and edge-list layouts;
 - hypothesis: the float32 tier against the float64 evaluation of the same (float32) points,
-  near the origin, at the threshold, tight clusters, identical points, weights with zeros,
+  near the origin, straddling the threshold (the float64 tier beyond it), tight clusters,
+  identical points, weights with zeros,
   both models, ``c`` log-uniform in ``[1e-6, 1e2]``, within the first-order bound of the
   docstrings: ``(F + 3) delta + 4 u`` in units of the largest point's norm (ulps of the output
   for a cluster), ``delta = (k + D + 6) u`` the worst-case relative rounding of a float32
@@ -105,21 +106,25 @@ def _lorentz_points(d: torch.Tensor, radii: torch.Tensor, c: float) -> torch.Ten
     return torch.cat([x0, xs], dim=-1).to(F32)
 
 
-def _bound(model: str, x: torch.Tensor, c: float, k: int) -> tuple[float, float]:
+def _bound(model: str, x: torch.Tensor, c: float, k: int, wide: bool) -> tuple[float, float]:
     """``(error bound, unit)``: the first-order bound of the tier's docstring in units of the
     largest point's norm ``unit`` (``|x|`` on the ball, ``|x_s|`` on the hyperboloid; floored
-    at ``1e-30 / s``, so points all at the origin must come back exact)."""
+    at ``1e-30 / s``, so points all at the origin must come back exact); ``wide``: float64
+    sums, whose cancellation term ``F delta_64`` is negligible."""
     s = math.sqrt(c)
     D = x.shape[-1] - (model == "lorentz")
     delta = (k + D + 6) * U
     if model == "ball":
         r = float(s * x.double().norm(dim=-1).max())
-        F = 8 * r * r / (1 - r**4)
+        F = 0.0 if wide else 8 * r * r / (1 - r**4)
         # the weights a = w / L are rounded like r (~(D / 2 + 3) u), amplified by 2 r^2 / L
         weights = 2 * (1 + 2 * r * r / (1 - r * r)) * (D / 2 + 3) * U
-        return (F + 3) * delta + weights + 4 * U, max(r, 1e-30) / s
+        return (F + 3) * delta + weights + 4 * U, max(
+            float(x.double().norm(dim=-1).max()), 1e-30 / s
+        )
     C = float(torch.sqrt(1 + c * x[:, 1:].double().square().sum(-1)).max())
-    return (2 * C * C + 3) * delta + 4 * U, max(math.sqrt(C * C - 1), 1e-30) / s
+    F = 0.0 if wide else 2 * C * C
+    return (F + 3) * delta + 4 * U, max(float(x[:, 1:].double().norm(dim=-1).max()), 1e-30 / s)
 
 
 def _midpoint(model: str, x: torch.Tensor, nb: Dense | Edges, c: float) -> torch.Tensor:
@@ -169,7 +174,7 @@ def test_the_tier_switches_with_the_largest_point(model: str, layout: str) -> No
 @given(
     model=st.sampled_from(["ball", "lorentz"]),
     log_c=st.floats(-6.0, 2.0),
-    where=st.one_of(st.floats(0.0, 1.0), st.floats(0.99, 0.999), st.just(1e-4)),
+    where=st.one_of(st.floats(0.0, 1.3), st.floats(0.99, 1.01), st.just(1e-4)),
     spread=st.sampled_from([0.0, 1e-6, 1e-3, 0.1, 1.0]),
     k=st.integers(1, 8),
     dim=st.integers(1, 8),
@@ -193,9 +198,17 @@ def test_float32_tier_within_its_bound(
         w[0] = 0.0
     nb = Dense(idx, w.to(F32))
     got = _midpoint(model, x, nb, c)
-    assert _route(nb) == "float32"
+    # the rounded points' own largest radius decides (beyond the threshold: float64 sums;
+    # within 1e-5 of it, the kernel's float32 rounding of r or c may go either way)
+    if model == "ball":
+        edge = float(math.sqrt(c) * x.double().norm(dim=-1).max()) / R32
+    else:
+        edge = float(torch.sqrt(1 + c * x[:, 1:].double().square().sum(-1)).max()) / C32
+    route = _route(nb)
+    if abs(edge - 1) > 1e-5:
+        assert route == ("float32" if edge < 1 else "float64")
     ref = _midpoint(model, x.double(), DenseNeighbourhoods(idx, w.to(F32).double()), c)
-    bound, unit = _bound(model, x, c, k)
+    bound, unit = _bound(model, x, c, k, wide=route == "float64")
     col = slice(None) if model == "ball" else slice(1, None)
     err = (got.double() - ref)[:, col].norm(dim=-1) / unit
     assert float(err.max()) <= bound, (float(err.max()) / (2 * U), bound / (2 * U))
