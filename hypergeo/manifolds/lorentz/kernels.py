@@ -30,9 +30,10 @@ def centroid_tiers(dtype: torch.dtype) -> tuple[tuple[torch.dtype, float], ...]:
 
     The shortcut ``M = C_p (mean C - C_p) / 2`` cancels: with a relative rounding ``delta`` in
     each neighbourhood sum (``(k - 1) u`` for ``k`` terms, plus a few ``u`` per point),
-    ``mean C`` is off by ``delta C`` and ``C_p = sqrt(1 + c|xbar_s|^2)`` by ``delta (C^2 - 1) /
-    C_p``, so ``M`` by about ``delta C^2``; ``mu_s = xbar_s / sqrt(1 + 4 M + 4 (M / C_p)^2)``
-    then carries a relative error of at most ``2 Delta M``, i.e.
+    ``mean C`` is off by ``delta C`` and ``C_p = sqrt(1 + c|xbar_s|^2)`` by
+    ``delta sinh(s r) <= delta C``, so ``M`` (with ``C_p <= mean C <= C``, Jensen) by about
+    ``delta C^2``; ``mu_s = xbar_s / sqrt(1 + 4 M + 4 (M / C_p)^2)`` then carries a relative
+    error of at most ``2 Delta M``, i.e.
 
         ``F(C) delta``,  ``F(C) = 2 C^2``  (``C`` the largest of the points; a tight cluster
         is the worst case, a wide neighbourhood's ``M`` dilutes it),
@@ -40,9 +41,9 @@ def centroid_tiers(dtype: torch.dtype) -> tuple[tuple[torch.dtype, float], ...]:
     on top of the ``~delta`` of the weighted mean ``xbar_s`` itself.
 
     - float32 (and half) inputs: float32 sums where ``F(C) <= FLOAT32_GAIN`` (8, as the ball's:
-      ``C <= 2``, ``s r <= 1.32``);
-      measured at the threshold, tight clusters of 4 / 16 / 64 points are within 9 / 11 / 19
-      ulps of the spatial part; float64 sums while ``eps_64 C^2 <= eps / 4``
+      ``C <= 2``, ``s r <= 1.32``; measured at the threshold, tight clusters of 4 / 16 / 64
+      points are within 9.4 / 10.4 / 15.7 ulps of the spatial part,
+      ``benchmarks/midpoint_tiers.py``); float64 sums while ``eps_64 C^2 <= eps / 4``
       (``s r <= 10``);
     - float64 inputs, whose sums cannot be widened: ``C <= sqrt(1e-12 / (4 eps_64))``
       (``s r <= 3.5``).
