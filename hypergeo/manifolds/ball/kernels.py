@@ -134,8 +134,8 @@ def midpoint_tiers(dtype: torch.dtype) -> tuple[tuple[torch.dtype, float], ...]:
       ``s|x| <= 0.786``, ``rho <= 2.12``), where the midpoint is within a few ulps of its
       float32 rounding: measured at the threshold, tight clusters of 4 / 16 / 64 points are
       within 6.5 / 9.3 / 13.9 ulps (``benchmarks/midpoint_tiers.py``; the docs promise 16 for
-      tight clusters); float64 sums out to
-      ``s|x| <= 0.99996`` (``4 eps_64 / L^2 <= eps_32``, the loss in ``Q``);
+      tight clusters); float64 sums out to ``s|x| <= 0.99996`` (``4 eps_64 / L^2 <= eps_32``,
+      the loss in ``Q``);
     - float64 inputs: float64 sums while ``4 eps_64 / L^2 <= 1e-12`` (``s|x| <= 0.985``).
     """
     eps64 = torch.finfo(torch.float64).eps
