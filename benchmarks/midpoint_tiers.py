@@ -13,6 +13,10 @@ the plan (``midpoint_tiers`` / ``centroid_tiers``) for the run:
 - time: the midpoint's forward + backward over an edge list (``--nodes``, ``--edges``), the
   float32 tier against the float64 tier, interleaved in one process, at 1 thread and torch's
   default (median of ``--repeat`` calls per round, ``--rounds`` rounds).
+
+``--radii`` prints instead, for each midpoint call of one step of ``speed_targets.py``'s
+given-graph cases and of ``bench_large_graph.py``'s ``HGCN-midpoint`` cases (at ``--nodes`` /
+``--edges``), the largest ``s|x|`` (ball) or ``cosh(s r)`` (hyperboloid) and the tier taken.
 """
 
 from __future__ import annotations
@@ -182,6 +186,49 @@ def time_table(nodes: int, edges: int, rounds: int, repeat: int) -> list[str]:
     return rows
 
 
+def _tier(work: torch.dtype | None) -> str:
+    return "exact" if work is None else f"{str(work).removeprefix('torch.')} sums"
+
+
+def radii_table(nodes: int, edges: int) -> list[str]:
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_large_graph
+    import speed_targets
+
+    calls: list[str] = []
+    ball, lor = BK.midpoint_ball, LK.centroid_lorentz
+
+    def ball_probe(x: torch.Tensor, nb: object, c: torch.Tensor) -> torch.Tensor:
+        r = float((c.sqrt() * x.detach().norm(dim=-1)).max())
+        calls.append(f"max s norm(x) = {r:.3f}: {_tier(BK.midpoint_work_dtype(x.dtype, r))}")
+        return ball(x, nb, c)
+
+    def lor_probe(x: torch.Tensor, nb: object, c: torch.Tensor) -> torch.Tensor:
+        C = float(torch.sqrt(1 + c * x.detach()[..., 1:].double().square().sum(-1)).max())
+        calls.append(f"max cosh(s r) = {C:.3f}: {_tier(LK.centroid_work_dtype(x.dtype, C))}")
+        return lor(x, nb, c)
+
+    BK.midpoint_ball, LK.centroid_lorentz = ball_probe, lor_probe
+    rows = ["| case | midpoint calls of one step (largest radius: tier) |", "|---|---|"]
+    try:
+        for name, (hyp, _) in speed_targets.cases(False).items():
+            if "given graph" in name:
+                hyp()
+                rows.append(f"| {name} | {'; '.join(calls)} |")
+                calls.clear()
+        e = bench_large_graph.synthetic_graph(nodes, edges)
+        for name in ("HGCN-midpoint H", "HGCN-midpoint L"):
+            bench_large_graph.make_step(name, e, nodes)()
+            rows.append(f"| {name} (N={nodes}, E={edges}) | {'; '.join(calls)} |")
+            calls.clear()
+    finally:
+        BK.midpoint_ball, LK.centroid_lorentz = ball, lor
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--nodes", type=int, default=100_000)
@@ -189,8 +236,12 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--repeat", type=int, default=10)
     parser.add_argument("--skip-accuracy", action="store_true")
+    parser.add_argument("--radii", action="store_true", help="only the benchmarks' radii")
     args = parser.parse_args()
     print(f"torch {torch.__version__}, default threads {torch.get_num_threads()}")
+    if args.radii:
+        print("\n".join(["", *radii_table(args.nodes, args.edges)]))
+        return
     if not args.skip_accuracy:
         print("\n".join(["", *accuracy_table(), "", *channels_table()]))
     print("\n".join(["", *time_table(args.nodes, args.edges, args.rounds, args.repeat)]))
