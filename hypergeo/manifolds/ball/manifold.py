@@ -14,7 +14,7 @@ from ..numerics import wide_dtype
 from ..precision import float32_math
 from ..ranking import ConformalRanking
 from ..signature import POINT, VECTOR, forward, method
-from . import kernels, rows
+from . import fused, kernels, rows
 from . import math as P
 
 __all__ = ["PoincareBall"]
@@ -90,6 +90,23 @@ class PoincareBall(HyperbolicManifold, GyrovectorSpace):
 
     # --- hooks -------------------------------------------------------------------------------
 
+    @float32_math
+    def expmap0_features(self, v: Tensor) -> Tensor:
+        """``exp_0(v)`` (:meth:`expmap0`); inside the library's trusted calls (the layers) the
+        fused Function of :func:`hypergeo.manifolds.ball.fused.exp0` (the same values, a
+        closed-form backward)."""
+        if V.active():
+            return self.expmap0(v)
+        return fused.exp0(v, self.curvature(v))
+
+    @float32_math
+    def logmap0_features(self, x: Tensor) -> Tensor:
+        """``log_0(x)`` (:meth:`logmap0`); inside the library's trusted calls the fused
+        Function of :func:`hypergeo.manifolds.ball.fused.log0`."""
+        if V.active():
+            return self.logmap0(x)
+        return fused.log0(x, self.curvature(x))
+
     def neighbour_ranking(self, like: Tensor) -> ConformalRanking:
         """``t = |x - y|^2 / L_y`` (:class:`~hypergeo.manifolds.ranking.ConformalRanking`)."""
         c = self.curvature(torch.empty((), dtype=wide_dtype(like), device=like.device))
@@ -98,13 +115,14 @@ class PoincareBall(HyperbolicManifold, GyrovectorSpace):
     @float32_math
     def bias_step(self, u: Tensor, bias: Tensor | None, log: bool = False) -> Tensor:
         """``exp_0(u) (+) b`` (or its ``log_0``) on per-row scalars
-        (:func:`~hypergeo.manifolds.ball.kernels.exp0_add`); see
+        (:func:`~hypergeo.manifolds.ball.kernels.exp0_add`, as the fused Function of
+        :func:`~hypergeo.manifolds.ball.fused.exp0_add` for a curvature without grad); see
         :meth:`hypergeo.Manifold.bias_step`."""
         if bias is None:
-            return u if log else P._expmap0(u, self.curvature(u))
+            return u if log else fused.exp0(u, self.curvature(u))
         c = self.curvature(u)
         b = P._project(bias.to(u.dtype), c)
-        return kernels.exp0_add_log0(u, b, c) if log else kernels.exp0_add(u, b, c)
+        return kernels.exp0_add_log0(u, b, c) if log else fused.exp0_add(u, b, c)
 
     @float32_math
     def linear(self, x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:
@@ -114,7 +132,7 @@ class PoincareBall(HyperbolicManifold, GyrovectorSpace):
         if bias is None:
             return P._mobius_matvec(weight, x, c)
         with V.trusted():
-            return self.bias_step(F.linear(P._logmap0(x, c), weight), bias)
+            return self.bias_step(F.linear(fused.log0(x, c), weight), bias)
 
     @float32_math
     def from_curvature(self, x: Tensor, c: Tensor | float) -> Tensor:

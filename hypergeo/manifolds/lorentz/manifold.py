@@ -14,7 +14,7 @@ from ..numerics import norm as _norm
 from ..numerics import wide_dtype
 from ..precision import float32_math
 from ..signature import POINT, VECTOR, check_shape, forward, method
-from . import kernels, rows
+from . import fused, kernels, rows
 from . import math as L
 from .ranking import HyperboloidRanking
 
@@ -104,17 +104,14 @@ class Lorentz(HyperbolicManifold):
         check_shape(v, "v")
         if V.active():
             V.check_finite(v, "v", "tangent vectors")
-        u = torch.cat([torch.zeros_like(v[..., :1]), v], dim=-1)
-        return L._expmap0(u, self.curvature(v))
+        return fused.exp0_features(v, self.curvature(v))  # a closed-form backward
 
     @method(x=POINT)
     def logmap0_features(self, x: Tensor) -> Tensor:
         """The spatial part of ``log_o(x)``: ``x: (..., D+1) -> (..., D)`` Euclidean features,
         ``asinh(s|x_1:|) x_1: / (s|x_1:|)`` (twice ``PoincareBall.logmap0`` of the same
         point)."""
-        xs = x[..., 1:]
-        S = self.curvature(x).sqrt() * _norm(xs)
-        return (torch.asinh(S) / S) * xs
+        return fused.log0_features(x, self.curvature(x))  # a closed-form backward
 
     def orthonormal_at_origin(self, g: Tensor) -> Tensor:
         """``(0, g_1:)``: the tangent space at the origin is ``{(0, v)}``, Euclidean there."""
@@ -180,7 +177,7 @@ class Lorentz(HyperbolicManifold):
             return u if log else self.expmap0_features(u)
         c = self.curvature(u)
         b = L._project(bias.to(u.dtype), c)
-        return kernels.exp0_transport_log0(u, b, c) if log else kernels.exp0_transport(u, b, c)
+        return kernels.exp0_transport_log0(u, b, c) if log else fused.exp0_transport(u, b, c)
 
     @float32_math
     def from_curvature(self, x: Tensor, c: Tensor | float) -> Tensor:

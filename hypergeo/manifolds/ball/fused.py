@@ -1,0 +1,234 @@
+r"""Fused per-point chains of the ball's layer hooks: autograd Functions with a closed-form
+backward over per-row scalars.
+
+Each map here is ``out = A u + B b`` (or ``phi(|x|) x``) with per-row scalars ``A``, ``B`` of
+``|u|`` and ``<u, b>``; eager autograd records every scalar step (about 100 recorded ops per
+Möbius linear layer, forward and backward), while the Jacobian-vector product is itself a
+few per-row scalars times ``g``, ``u`` and ``b``:
+
+.. math::
+    \bar u = A \bar z + \Big(\frac{A'}{|u|}\langle \bar z, u\rangle
+        + \frac{B'}{|u|}\langle \bar z, b\rangle\Big) u
+        + \big(A_q \langle \bar z, u\rangle + B_q \langle \bar z, b\rangle\big) b,
+
+with ``'`` the derivative in ``|u|`` and ``_q`` in ``q = <u, b>``. So the backward costs two
+reductions and three full-size passes whatever the chain's length. The forwards are the
+eager kernels' own code (the values are identical); the backwards equal autograd through
+them to rounding (tests: float64 to 1e-12, ``gradcheck``). They are used where the curvature
+does not require grad (fixed curvature, or a learnable one under ``torch.no_grad``); a
+learnable curvature in training takes the eager kernels, whose autograd reaches ``c``.
+Device-agnostic torch only (no compiled extension); ``c`` is a tensor of the inputs' dtype.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from .. import validation as V
+from ..numerics import norm as _norm
+from ..numerics import safe_norm as _safe_norm
+from ..numerics import sq as _sq
+from ..numerics import tiny as _tiny
+from . import kernels
+from . import math as P
+
+__all__ = ["exp0", "exp0_add", "fusable", "log0"]
+
+
+def fusable(c: Tensor, *tensors: Tensor) -> bool:
+    """Whether the fused Functions apply: the curvature needs no gradient and the inputs are
+    floating point (half precision included: the same formulas run in the input's dtype)."""
+    return not c.requires_grad and all(t.is_floating_point() for t in tensors)
+
+
+def _dot(a: Tensor, b: Tensor) -> Tensor:
+    """``<a, b>`` over the last axis, keepdim (one fused reduction)."""
+    return torch.linalg.vecdot(a, b).unsqueeze(-1)
+
+
+# --- exp_0 and log_0: out = phi(|x|) x ---------------------------------------------------------
+#
+# d(phi(|x|) x) = phi dx + (phi'(|x|) / |x|) <dx, x> x, and phi' / |x| = (psi - phi) / |x|^2
+# with psi the derivative of phi(|x|) |x| in |x|: sech^2(r) for exp_0, 1 / (1 - r^2) for log_0
+# (r = s|x|). Near 0, psi - phi ~ r^2 cancels to an absolute error of eps, which the factor
+# <dx, x> x / |x|^2 keeps at eps |dx|: the gradient is exact to rounding without a series.
+
+
+class _Exp0(torch.autograd.Function):
+    """``exp_0(u) = min(tanh(s|u|), rmax) u / (s|u|)`` (:func:`hypergeo.poincare.expmap0`'s
+    kernel) with the closed-form backward ``phi g + ((sech^2 - phi) / |u|^2) <g, u> u``
+    (``-phi / |u|^2`` where the projection clamps ``tanh``)."""
+
+    @staticmethod
+    def forward(u: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        n = _safe_norm(u).clamp_min(_tiny(u.dtype))
+        t = torch.tanh(c.sqrt() * n)
+        rmax = P._max_radius(u.dtype)
+        phi = t.clamp_max(rmax) / (c.sqrt() * n)
+        psi = torch.where(t > rmax, 0.0, 1.0 - t * t)
+        return phi * u, phi, (psi - phi) / n, n
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor], output: tuple) -> None:
+        ctx.save_for_backward(inputs[0], *output[1:])
+        ctx.mark_non_differentiable(*output[1:])
+        ctx.set_materialize_grads(False)
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor, *_: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
+        u, phi, slope, n = ctx.saved_tensors
+        if g is None:
+            return None, None
+        return torch.addcmul(phi * g, slope * (_dot(g, u) / n), u), None
+
+
+class _Log0(torch.autograd.Function):
+    """``log_0(y) = artanh(s|y|) y / (s|y|)`` (:func:`hypergeo.poincare.logmap0`'s kernel)
+    with the closed-form backward ``a g + ((1 / (1 - r^2) - a) / |y|^2) <g, y> y`` (``-a /
+    |y|^2`` where the ``artanh`` argument is clamped; ``1 - r^2`` as autograd's ``atanh``
+    backward forms it)."""
+
+    @staticmethod
+    def forward(y: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        n = _norm(y)
+        r = c.sqrt() * n
+        a = P._artanh_ratio(r)
+        top = 1.0 - torch.finfo(y.dtype).eps / 2
+        psi = torch.where(r > top, 0.0, 1.0 / (1.0 - r * r))
+        return a * y, a, (psi - a) / n, n
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor], output: tuple) -> None:
+        ctx.save_for_backward(inputs[0], *output[1:])
+        ctx.mark_non_differentiable(*output[1:])
+        ctx.set_materialize_grads(False)
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor, *_: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
+        y, a, slope, n = ctx.saved_tensors
+        if g is None:
+            return None, None
+        return torch.addcmul(a * g, slope * (_dot(g, y) / n), y), None
+
+
+def exp0(u: Tensor, c: Tensor) -> Tensor:
+    """``exp_0(u)``, ``u: (..., D) -> (..., D)``: the fused Function where :func:`fusable`,
+    else the eager kernel (the same values)."""
+    return _Exp0.apply(u, c)[0] if fusable(c, u) else P._expmap0(u, c)
+
+
+def log0(y: Tensor, c: Tensor) -> Tensor:
+    """``log_0(y)``, ``y: (..., D) -> (..., D)``: the fused Function where :func:`fusable`,
+    else the eager kernel (the same values)."""
+    return _Log0.apply(y, c)[0] if fusable(c, y) else P._logmap0(y, c)
+
+
+# --- exp_0(u) (+) b: out = f (Pw b + K u) -----------------------------------------------------
+
+
+def _bias_forward(u: Tensor, b: Tensor, c: Tensor) -> tuple[Tensor, tuple[Tensor, ...]]:
+    """``exp_0(u) (+) b``, projected, by the arithmetic of
+    :func:`~hypergeo.manifolds.ball.kernels.exp0_add` (``z = P_w b + K u``, ``K = P_w alpha +
+    P_u``; the explicit ``w = y + b`` where the kernel's guard asks for it), and the per-row
+    scalars its backward needs; ``u: (R, D)``, ``b: (D,)``."""
+    eps = torch.finfo(u.dtype).eps
+    s = c.sqrt()
+    su = (s * torch.linalg.vector_norm(u, dim=-1, keepdim=True)).clamp_min(_tiny(u.dtype))
+    t_raw = torch.tanh(su)
+    t = t_raw.clamp(max=1.0 - eps)
+    e = torch.exp(-2 * su)
+    Ly_raw = 4 * e / (1 + e).square()
+    Ly = Ly_raw.clamp_min(eps * (2 - eps))
+    alpha = t / su
+    b2 = (b * b).sum()
+    sb = s * torch.linalg.vector_norm(b)
+    Lb = (1 - sb).clamp_min(eps / 2) * (1 + sb)
+    u2 = su * su / c
+    q = (u @ b).unsqueeze(-1)
+    yy, yb = alpha * alpha * u2, alpha * q
+    w2 = (yy + 2 * yb + b2).clamp_min(0.0)
+    S = yy + 2 * yb.abs() + b2
+    explicit = not V.eager() or not bool(((c * S <= 8 * (Ly * Lb + c * w2)) & (64 * w2 >= S)).all())
+    w = torch.addcmul(b, alpha, u) if explicit else None
+    if w is not None:
+        w2 = _sq(w)
+    den = (Ly * Lb + c * w2).clamp_min(torch.finfo(u.dtype).tiny)
+    Pw, Pu = Ly / den, c * w2 * alpha / den
+    K = Pw * alpha + Pu
+    z = torch.addcmul(Pw * w, Pu, u) if w is not None else torch.addcmul(Pw * b, K, u)
+    z2 = Pw * Pw * w2 + 2 * Pw * Pu * (alpha * u2 + q) + Pu * Pu * u2
+    # the projection (P._project: the norm of the computed z), f = rmax / max(s|z|, rmax)
+    rmax = P._max_radius(u.dtype)
+    sz = s * _norm(z)
+    f = rmax / sz.clamp_min(rmax)
+    # d alpha / d|u| over |u|: (tanh' - alpha) / |u|^2, tanh' = 0 where t is clamped
+    alpha_n = (torch.where(t_raw > 1.0 - eps, 0.0, 1.0 - t_raw * t_raw) - alpha) / u2
+    Ly_n = torch.where(Ly_raw > eps * (2 - eps), -2 * c * alpha * Ly, 0.0)
+    Lb_b2 = torch.where(1 - sb > eps / 2, -c, torch.zeros_like(c))
+    saved = (alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w2, den, Pw, Pu, f, sz, z2)
+    return z * f, saved
+
+
+class _Exp0Add(torch.autograd.Function):
+    """``exp_0(u) (+) b``, projected (:func:`~hypergeo.manifolds.ball.kernels.exp0_add`), with
+    a closed-form backward; ``u: (R, D)``, ``b: (D,)``.
+
+    The backward is the reverse pass of the explicit form ``z = P_w w + P_u u``, ``w = alpha u
+    + b``, ``P_w = L_y / den``, ``P_u = c |w|^2 alpha / den``, ``den = L_y L_b + c |w|^2``,
+    on per-row scalars: the ``|w|^2`` term reaches ``u`` and ``b`` through the vector ``w``
+    itself, so where ``exp_0(u)`` nearly cancels ``b`` the gradient keeps the accuracy of
+    autograd through the explicit kernel (no cancelling ``u`` and ``b`` coefficients)."""
+
+    @staticmethod
+    def forward(u: Tensor, b: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        out, saved = _bias_forward(u, b, c)
+        return out, *saved
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor, Tensor], output: tuple) -> None:
+        u, b, c = inputs
+        ctx.save_for_backward(u, b, c, *output)
+        ctx.mark_non_differentiable(*output[1:])
+        ctx.set_materialize_grads(False)
+
+    @staticmethod
+    def backward(  # type: ignore[override]
+        ctx: Any, g: Tensor | None, *_: Tensor
+    ) -> tuple[Tensor | None, Tensor | None, None]:
+        u, b, c, out, alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w2, den, Pw, Pu, f, sz, z2 = (
+            ctx.saved_tensors
+        )
+        if g is None:
+            return None, None, None
+        rmax = P._max_radius(u.dtype)
+        # out = f z, f = rmax / max(s|z|, rmax): grad_z = f g + m z, m = -f <g, z> / |z|^2
+        # where the projection acts (<g, z> = <g, out> / f, m z = (m / f) out)
+        tiny = torch.finfo(u.dtype).tiny
+        m = torch.where(sz > rmax, -_dot(g, out) / z2.clamp_min(tiny), 0.0)
+        gz = torch.addcmul(f * g, m / f, out)
+        w = torch.addcmul(b, alpha, u)
+        GW, GU = _dot(gz, w), _dot(gz, u)
+        d_den = -(GW * Pw + GU * Pu) / den
+        d_Ly = GW / den + d_den * Lb
+        d_w2 = c * (GU * alpha / den + d_den)
+        gw = torch.addcmul(Pw * gz, 2 * d_w2, w)  # the gradient reaching w = alpha u + b
+        d_alpha = GU * c * w2 / den + _dot(gw, u)
+        grad_u = grad_b = None
+        if ctx.needs_input_grad[0]:
+            grad_u = torch.addcmul(Pu * gz, alpha, gw)
+            grad_u = torch.addcmul(grad_u, d_alpha * alpha_n + d_Ly * Ly_n, u)
+        if ctx.needs_input_grad[1]:  # b through w and through L_b = 1 - c |b|^2
+            grad_b = gw.sum(0) + b * (2 * Lb_b2 * (d_den * Ly).sum())
+        return grad_u, grad_b, None
+
+
+def exp0_add(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
+    """``exp_0(u) (+) b``, projected: ``u: (..., D)``, ``b: (D,)`` ``-> (..., D)``; the fused
+    Function where :func:`fusable`, else the eager kernel (the same values)."""
+    if not fusable(c, u, b):
+        return kernels.exp0_add(u, b, c)
+    lead = u.shape[:-1]
+    return _Exp0Add.apply(u.reshape(-1, u.shape[-1]), b, c)[0].view(*lead, u.shape[-1])

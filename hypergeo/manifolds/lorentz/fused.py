@@ -1,0 +1,191 @@
+r"""Fused per-point chains of the hyperboloid's layer hooks: autograd Functions with a
+closed-form backward over per-row scalars (as :mod:`hypergeo.manifolds.ball.fused`).
+
+- :func:`log0_features`: ``log_o(x)_1: = phi x_s``, ``phi = asinh(s|x_s|) / (s|x_s|)``;
+- :func:`exp0_features`: ``exp_o((0, v)) = (cosh(rho) / s, phi v)``, ``phi = sinh(rho) /
+  rho``, ``rho = s|v|``;
+- :func:`exp0_transport`: the bias step ``y_s = alpha u + b_s`` of
+  :func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport` (its time coordinate and the
+  clamp to the representable range stay eager autograd).
+
+For ``out = phi(|x|) x`` the backward is ``phi g + ((psi - phi) / |x|^2) <g, x> x`` with
+``psi`` the derivative of ``phi(|x|) |x|`` (the cancellation of ``psi - phi`` near 0 costs
+an absolute ``eps |g|``, rounding); for ``y_s = alpha(|u|, <u, b_s>, |b_s|^2) u + b_s`` it is
+``alpha g + (alpha' / |u|) <g, u> u + alpha_q <g, u> b_s``. The forwards are the eager
+kernels' arithmetic (the same values); the backwards equal autograd through them to rounding.
+They run where the curvature needs no gradient (:func:`~hypergeo.manifolds.ball.fused.
+fusable`); elsewhere the eager kernels run.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from ..ball.fused import fusable
+from ..numerics import norm as _norm
+from ..numerics import safe_norm as _safe_norm
+from ..numerics import tiny as _tiny
+from . import kernels
+from . import math as L
+
+__all__ = ["exp0_features", "exp0_transport", "log0_features"]
+
+
+def _dot(a: Tensor, b: Tensor) -> Tensor:
+    return torch.linalg.vecdot(a, b).unsqueeze(-1)
+
+
+class _Log0Features(torch.autograd.Function):
+    """``asinh(s|x_s|) x_s / (s|x_s|)`` (``Lorentz.logmap0_features``' arithmetic) with the
+    backward ``phi g + ((1 / sqrt(1 + S^2) - phi) / |x_s|^2) <g, x_s> x_s``."""
+
+    @staticmethod
+    def forward(xs: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        n = _norm(xs)
+        S = c.sqrt() * n
+        phi = torch.asinh(S) / S
+        psi = torch.rsqrt(S * S + 1.0)  # torch's asinh backward
+        return phi * xs, phi, (psi - phi) / n, n
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor], output: tuple) -> None:
+        ctx.save_for_backward(inputs[0], *output[1:])
+        ctx.mark_non_differentiable(*output[1:])
+        ctx.set_materialize_grads(False)
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor | None, *_: Tensor) -> tuple[Tensor | None, None]:  # type: ignore[override]
+        xs, phi, slope, n = ctx.saved_tensors
+        if g is None:
+            return None, None
+        return torch.addcmul(phi * g, slope * (_dot(g, xs) / n), xs), None
+
+
+class _Exp0Features(torch.autograd.Function):
+    """``(cosh(rc) / s, (sinh(rc) / rho) v)``, ``rc = min(rho, rho_max)`` (the arithmetic of
+    :func:`hypergeo.lorentz.expmap0` on ``(0, v)``), with the closed-form backward."""
+
+    @staticmethod
+    def forward(v: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        s = c.sqrt()
+        n = _safe_norm(v).clamp_min(_tiny(v.dtype))
+        rho = s * n
+        top = L._max_rho(s, v.dtype)
+        rc = torch.minimum(rho, top)
+        phi = torch.sinh(rc) / rho
+        out = torch.cat([torch.cosh(rc) / s, phi * v], dim=-1)
+        free = rho < top
+        slope = (torch.where(free, torch.cosh(rc), 0.0) - phi) / n
+        tslope = torch.where(free, s * phi, 0.0)  # d(cosh(rho) / s) / d|v| over |v|
+        return out, phi, slope, tslope, n
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor], output: tuple) -> None:
+        ctx.save_for_backward(inputs[0], *output[1:])
+        ctx.mark_non_differentiable(*output[1:])
+        ctx.set_materialize_grads(False)
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor | None, *_: Tensor) -> tuple[Tensor | None, None]:  # type: ignore[override]
+        v, phi, slope, tslope, n = ctx.saved_tensors
+        if g is None:
+            return None, None
+        g0, gs = g[..., :1], g[..., 1:]
+        return torch.addcmul(phi * gs, slope * (_dot(gs, v) / n) + tslope * g0, v), None
+
+
+class _Transport(torch.autograd.Function):
+    """``y_s = alpha u + b_s`` of :func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport`
+    (its per-row scalars in float64 for lower precisions, as there); ``u: (R, D)``, ``b_s:
+    (D,)``."""
+
+    @staticmethod
+    def forward(u: Tensor, bs: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        dtype = u.dtype
+        wide = dtype if u.device.type == "mps" else torch.float64
+        cw = c.to(wide)
+        s = cw.sqrt()
+        bw = bs.to(wide)
+        b2 = (bw * bw).sum()
+        Cb = torch.sqrt(1.0 + cw * b2)
+        un = torch.linalg.vector_norm(u, dim=-1, keepdim=True, dtype=wide).clamp_min(
+            math.sqrt(torch.finfo(dtype).tiny)
+        )
+        rho = s * un
+        top = L._max_rho(s, dtype)
+        rc = torch.minimum(rho, top)
+        shc = torch.sinh(rc) / rho
+        half = torch.sinh(0.5 * rc)
+        chc = 2.0 * half * half / (rho * rho)
+        ub = (u @ bs).unsqueeze(-1).to(wide)
+        alpha = Cb * shc + chc * (cw * ub)
+        big = (2.0**8 if wide == dtype else 2.0**20) * L._limit(cw.rsqrt(), dtype)
+        inside = alpha.abs() <= big / un
+        alpha = alpha.clamp(-big / un, big / un)
+        # d alpha / d|u| over |u|, d alpha / d<u, b_s>, d alpha / d|b_s|^2 (0 where clamped)
+        free = rho < top
+        alpha_n = (
+            Cb * (torch.where(free, torch.cosh(rc), 0.0) - shc)
+            + cw * ub * (torch.where(free, shc, 0.0) - 2.0 * chc)
+        ) / un
+        alpha_n = torch.where(inside, alpha_n, 0.0).to(dtype)
+        alpha_q = torch.where(inside, cw * chc, 0.0).to(dtype)
+        alpha_b2 = torch.where(inside, cw * shc / (2.0 * Cb), 0.0).to(dtype)
+        alpha = alpha.to(dtype)
+        return torch.addcmul(bs, alpha, u), alpha, alpha_n, alpha_q, alpha_b2, un.to(dtype)
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor, Tensor], output: tuple) -> None:
+        ctx.save_for_backward(inputs[0], inputs[1], *output[1:])
+        ctx.mark_non_differentiable(*output[1:])
+        ctx.set_materialize_grads(False)
+
+    @staticmethod
+    def backward(  # type: ignore[override]
+        ctx: Any, g: Tensor | None, *_: Tensor
+    ) -> tuple[Tensor | None, Tensor | None, None]:
+        u, bs, alpha, alpha_n, alpha_q, alpha_b2, un = ctx.saved_tensors
+        if g is None:
+            return None, None, None
+        gu = _dot(g, u)
+        Rq = alpha_q * gu
+        grad_u = grad_b = None
+        if ctx.needs_input_grad[0]:
+            grad_u = torch.addcmul(torch.addcmul(alpha * g, alpha_n * (gu / un), u), Rq, bs)
+        if ctx.needs_input_grad[1]:
+            grad_b = g.sum(0) + Rq.squeeze(-1) @ u + bs * (2.0 * (alpha_b2 * gu).sum())
+        return grad_u, grad_b, None
+
+
+def log0_features(x: Tensor, c: Tensor) -> Tensor:
+    """The spatial part of ``log_o(x)``, ``x: (..., D+1) -> (..., D)``: the fused Function
+    where :func:`~hypergeo.manifolds.ball.fused.fusable`, else the eager arithmetic."""
+    xs = x[..., 1:]
+    if fusable(c, x):
+        return _Log0Features.apply(xs, c)[0]
+    S = c.sqrt() * _norm(xs)
+    return (torch.asinh(S) / S) * xs
+
+
+def exp0_features(v: Tensor, c: Tensor) -> Tensor:
+    """``exp_o((0, v))``, ``v: (..., D) -> (..., D+1)``: the fused Function where
+    :func:`~hypergeo.manifolds.ball.fused.fusable`, else :func:`hypergeo.lorentz.expmap0`'s
+    kernel."""
+    if fusable(c, v):
+        return _Exp0Features.apply(v, c)[0]
+    return L._expmap0(torch.cat([torch.zeros_like(v[..., :1]), v], dim=-1), c)
+
+
+def exp0_transport(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
+    """:func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport` (``u: (..., D)``, ``b:
+    (D+1,)`` ``-> (..., D+1)``) with ``y_s`` from the fused Function where
+    :func:`~hypergeo.manifolds.ball.fused.fusable`."""
+    if not fusable(c, u, b):
+        return kernels.exp0_transport(u, b, c)
+    lead, D = u.shape[:-1], u.shape[-1]
+    ys = _Transport.apply(u.reshape(-1, D), b[..., 1:], c)[0].view(*lead, D)
+    return L._with_time(ys, c.rsqrt())
