@@ -23,6 +23,7 @@ from ..manifolds import Manifold
 from ..manifolds import validation as V
 from ..manifolds.precision import float32_math
 from ._checks import check_features, check_manifold, check_on, check_positive_int
+from ._graph_cache import GraphCache, context_of
 from ._precision import as_float32, check_inputs
 from .activation import HypAct
 from .linear import MobiusLinear
@@ -153,6 +154,11 @@ class HGCNConv(nn.Module):
         normalize: ``"mean"`` (HGCN), ``"sym"`` (GCN) or ``None``. Default ``"mean"``.
         negative_slope: of the attention's LeakyReLU. Default ``0.2`` (GAT's).
         flow: ``"source_to_target"`` (default) or ``"target_to_source"``, as PyG.
+        cached: keep the prepared graph (checks, self loops, normalisation, the sort by
+            target) and reuse it while the layer is called with the same, unmodified
+            ``edge_index`` / ``edge_weight`` tensors, as PyG's ``GCNConv(cached=True)``
+            (transductive training on one graph; :mod:`hypergeo.nn._graph_cache`). Default
+            ``False``.
 
     Shapes:
         ``x: (..., N, D_in)`` points (leading axes share the graph; PyG: ``(N, D_in)``),
@@ -185,8 +191,11 @@ class HGCNConv(nn.Module):
         normalize: Norm = "mean",
         negative_slope: float = 0.2,
         flow: Literal["source_to_target", "target_to_source"] = "source_to_target",
+        cached: bool = False,
     ) -> None:
         super().__init__()
+        self.cached = bool(cached)
+        self._graph_cache = GraphCache()
         self.in_channels = check_positive_int(in_channels, "in_channels")
         self.out_channels = check_positive_int(out_channels, "out_channels")
         self.manifold = check_manifold(manifold)
@@ -217,7 +226,9 @@ class HGCNConv(nn.Module):
         self._reset_attention()  # the linear map was initialised by its own constructor
 
     def reset_parameters(self) -> None:
-        """The linear map as :class:`MobiusLinear`; the attention vectors Glorot-uniform."""
+        """The linear map as :class:`MobiusLinear`; the attention vectors Glorot-uniform; the
+        cached graph (``cached=True``) forgotten."""
+        self._graph_cache.clear()
         self.linear.reset_parameters()
         self._reset_attention()
 
@@ -287,6 +298,16 @@ class HGCNConv(nn.Module):
         if half is not None:
             return as_float32(self, half, x, edge_index, edge_weight)
         check_features(x, "x", self.manifold.ambient_dim(self.in_channels), min_ndim=2)
+        if self.cached:
+            build = lambda: self._edges(x, edge_index, edge_weight)  # noqa: E731
+            graph = self._graph_cache.get(edge_index, edge_weight, context_of(x), build)
+        else:
+            graph = self._edges(x, edge_index, edge_weight)
+        check_on(self.manifold, x, "x")
+        return self.propagate(x, graph)
+
+    def _edges(self, x: Tensor, edge_index: Tensor, edge_weight: Tensor | None) -> EdgeList:
+        """The checked edge list of this call with its self loops and normalised weights."""
         N = x.shape[-2]
         e = check_edge_index(edge_index, N)
         if e.device != x.device:
@@ -295,7 +316,6 @@ class HGCNConv(nn.Module):
             e = e.flip(0)
         if edge_weight is not None:
             _check_weights(edge_weight, e.shape[1], x)
-        check_on(self.manifold, x, "x")
         e, w = gcn_edges(
             e,
             N,
@@ -304,11 +324,12 @@ class HGCNConv(nn.Module):
             normalize=self.normalize,
             dtype=x.dtype,
         )
-        return self.propagate(x, EdgeList(e[0], e[1], N, w))
+        return EdgeList(e[0], e[1], N, w)
 
     def extra_repr(self) -> str:
         out = "" if self.manifold_out is self.manifold else f", manifold_out={self.manifold_out!r}"
         return (
             f"{self.in_channels}, {self.out_channels}, manifold={self.manifold!r}{out}, "
             f"aggr={self.aggr!r}, normalize={self.normalize!r}, dropout={self.dropout}"
+            + (", cached=True" if self.cached else "")
         )

@@ -15,6 +15,7 @@ from ..graph.neighbourhoods import DenseNeighbourhoods, EdgeList
 from ..manifolds import Manifold
 from ..manifolds import validation as V
 from ._checks import check_features, check_on, check_positive_int, renamed
+from ._graph_cache import context_of
 from ._precision import as_float32, check_inputs
 from .conv import Graph, HGCNConv, _check_weights, gcn_edges
 from .mesh import faces_to_neighbours
@@ -82,6 +83,9 @@ class DHGC(HGCNConv):
         faces: optional ``(F, 3)`` mesh faces: use their fixed 1-ring graph instead of kNN.
         add_self_loops: add each node's self loop to a given ``edge_index`` where it has
             none (a given loop keeps its weight). Default ``True``.
+        cached: reuse the prepared given graph while called with the same, unmodified
+            ``edge_index`` / ``edge_weight`` tensors (:class:`HGCNConv`'s ``cached``).
+            Default ``False``.
 
     Shapes:
         ``x: (..., N, D_in)`` or ``(P, D_in)`` points ``-> (..., N, D_out)`` / ``(P, D_out)``
@@ -111,6 +115,7 @@ class DHGC(HGCNConv):
         bias: bool = True,
         faces: Tensor | None = None,
         add_self_loops: bool = True,
+        cached: bool = False,
     ) -> None:
         super().__init__(
             in_channels,
@@ -122,6 +127,7 @@ class DHGC(HGCNConv):
             bias=bias,
             add_self_loops=add_self_loops,
             normalize=None,
+            cached=cached,
         )
         self.k = None if k is None else check_positive_int(k, "k")
         if faces is not None:
@@ -311,7 +317,14 @@ class DHGC(HGCNConv):
 
     def _given_edges(self, x: Tensor, edge_index: Tensor, edge_weight: Tensor | None) -> EdgeList:
         """The validated edge list with its weights and, if asked for, every node's self loop
-        (:func:`~hypergeo.nn.gcn_edges`, no normalisation: the midpoint is scale-free)."""
+        (:func:`~hypergeo.nn.gcn_edges`, no normalisation: the midpoint is scale-free); from
+        the cache with ``cached=True``."""
+        if self.cached:
+            build = lambda: self._prepare_edges(x, edge_index, edge_weight)  # noqa: E731
+            return self._graph_cache.get(edge_index, edge_weight, context_of(x), build)
+        return self._prepare_edges(x, edge_index, edge_weight)
+
+    def _prepare_edges(self, x: Tensor, edge_index: Tensor, edge_weight: Tensor | None) -> EdgeList:
         N = x.shape[-2]
         e = check_edge_index(edge_index, N, device=x.device)
         if edge_weight is not None:
@@ -366,5 +379,6 @@ class DHGC(HGCNConv):
         out = "" if self.manifold_out is self.manifold else f", manifold_out={self.manifold_out!r}"
         return (
             f"{type(self).__name__}({self.in_channels}, {self.out_channels}, k={self.k}, "
-            f"manifold={self.manifold!r}{out}, act={self.act.act!r}, graph={graph})"
+            f"manifold={self.manifold!r}{out}, act={self.act.act!r}, graph={graph}"
+            + (", cached=True)" if self.cached else ")")
         )
