@@ -27,7 +27,6 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from .. import validation as V
 from ..numerics import norm as _norm
 from ..numerics import safe_norm as _safe_norm
 from ..numerics import sq as _sq
@@ -130,45 +129,36 @@ def log0(y: Tensor, c: Tensor) -> Tensor:
 
 
 def _bias_forward(u: Tensor, b: Tensor, c: Tensor) -> tuple[Tensor, tuple[Tensor, ...]]:
-    """``exp_0(u) (+) b``, projected, by the arithmetic of
-    :func:`~hypergeo.manifolds.ball.kernels.exp0_add` (``z = P_w b + K u``, ``K = P_w alpha +
-    P_u``; the explicit ``w = y + b`` where the kernel's guard asks for it), and the per-row
-    scalars its backward needs; ``u: (R, D)``, ``b: (D,)``."""
+    """``exp_0(u) (+) b``, projected, as :func:`~hypergeo.manifolds.ball.kernels.exp0_add`
+    computes it with the explicit ``w = y + b`` (``z = P_w w + P_u u``; the form the kernel
+    takes when compiled or where ``y`` nearly cancels ``b``, accurate everywhere: no guard, no
+    host synchronisation), and the per-row scalars of the backward; ``u: (R, D)``, ``b:
+    (D,)``. ``L_y = sech^2(s|u|)`` as ``1 / cosh^2`` (the kernel's ``4 e / (1 + e)^2``, ``e =
+    exp(-2 s|u|)``, to rounding)."""
     eps = torch.finfo(u.dtype).eps
     s = c.sqrt()
     su = (s * torch.linalg.vector_norm(u, dim=-1, keepdim=True)).clamp_min(_tiny(u.dtype))
     t_raw = torch.tanh(su)
     t = t_raw.clamp(max=1.0 - eps)
-    e = torch.exp(-2 * su)
-    Ly_raw = 4 * e / (1 + e).square()
+    Ly_raw = torch.cosh(su).square().reciprocal()
     Ly = Ly_raw.clamp_min(eps * (2 - eps))
     alpha = t / su
-    b2 = (b * b).sum()
     sb = s * torch.linalg.vector_norm(b)
     Lb = (1 - sb).clamp_min(eps / 2) * (1 + sb)
-    u2 = su * su / c
-    q = (u @ b).unsqueeze(-1)
-    yy, yb = alpha * alpha * u2, alpha * q
-    w2 = (yy + 2 * yb + b2).clamp_min(0.0)
-    S = yy + 2 * yb.abs() + b2
-    explicit = not V.eager() or not bool(((c * S <= 8 * (Ly * Lb + c * w2)) & (64 * w2 >= S)).all())
-    w = torch.addcmul(b, alpha, u) if explicit else None
-    if w is not None:
-        w2 = _sq(w)
-    den = (Ly * Lb + c * w2).clamp_min(torch.finfo(u.dtype).tiny)
+    w = torch.addcmul(b, alpha, u)  # y + b
+    w2 = _sq(w)
+    den = torch.addcmul(c * w2, Ly, Lb).clamp_min(torch.finfo(u.dtype).tiny)
     Pw, Pu = Ly / den, c * w2 * alpha / den
-    K = Pw * alpha + Pu
-    z = torch.addcmul(Pw * w, Pu, u) if w is not None else torch.addcmul(Pw * b, K, u)
-    z2 = Pw * Pw * w2 + 2 * Pw * Pu * (alpha * u2 + q) + Pu * Pu * u2
+    z = torch.addcmul(Pw * w, Pu, u)
     # the projection (P._project: the norm of the computed z), f = rmax / max(s|z|, rmax)
     rmax = P._max_radius(u.dtype)
     sz = s * _norm(z)
     f = rmax / sz.clamp_min(rmax)
     # d alpha / d|u| over |u|: (tanh' - alpha) / |u|^2, tanh' = 0 where t is clamped
-    alpha_n = (torch.where(t_raw > 1.0 - eps, 0.0, 1.0 - t_raw * t_raw) - alpha) / u2
+    alpha_n = (torch.where(t_raw > 1.0 - eps, 0.0, 1.0 - t_raw * t_raw) - alpha) * (c / su) / su
     Ly_n = torch.where(Ly_raw > eps * (2 - eps), -2 * c * alpha * Ly, 0.0)
     Lb_b2 = torch.where(1 - sb > eps / 2, -c, torch.zeros_like(c))
-    saved = (alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w2, den, Pw, Pu, f, sz, z2)
+    saved = (alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w, w2, den, Pw, Pu, f, sz)
     return z * f, saved
 
 
@@ -198,7 +188,7 @@ class _Exp0Add(torch.autograd.Function):
     def backward(  # type: ignore[override]
         ctx: Any, g: Tensor | None, *_: Tensor
     ) -> tuple[Tensor | None, Tensor | None, None]:
-        u, b, c, out, alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w2, den, Pw, Pu, f, sz, z2 = (
+        u, b, c, out, alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w, w2, den, Pw, Pu, f, sz = (
             ctx.saved_tensors
         )
         if g is None:
@@ -207,9 +197,9 @@ class _Exp0Add(torch.autograd.Function):
         # out = f z, f = rmax / max(s|z|, rmax): grad_z = f g + m z, m = -f <g, z> / |z|^2
         # where the projection acts (<g, z> = <g, out> / f, m z = (m / f) out)
         tiny = torch.finfo(u.dtype).tiny
-        m = torch.where(sz > rmax, -_dot(g, out) / z2.clamp_min(tiny), 0.0)
+        z2 = (sz * sz / c).clamp_min(tiny)  # |z|^2
+        m = torch.where(sz > rmax, -_dot(g, out) / z2, 0.0)
         gz = torch.addcmul(f * g, m / f, out)
-        w = torch.addcmul(b, alpha, u)
         GW, GU = _dot(gz, w), _dot(gz, u)
         d_den = -(GW * Pw + GU * Pu) / den
         d_Ly = GW / den + d_den * Lb
