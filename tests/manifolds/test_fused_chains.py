@@ -119,11 +119,19 @@ def test_lorentz_features_equal_eager(scale) -> None:
 @pytest.mark.parametrize("scale", [*SCALES, 100.0])
 @pytest.mark.parametrize("b_scale", [0.0, 0.3, 3.0])
 def test_lorentz_transport_equals_eager(scale, b_scale) -> None:
+    """To 1e-12 up to ``s|u| ~ 20``; at ``|u| = 100`` (``rho = s|u|`` up to 390, coordinates
+    ~1e150) the derivatives of ``sinh(rho) / rho`` amplify rounding by ``~rho^2`` in both
+    forms, which agree to 1e-10 there. (Beyond, where the output is clamped to the
+    representable range, the gradient in ``b`` is rounding amplified by ``cosh(rho)`` in both
+    forms: not compared.)"""
     c = torch.tensor(0.7, dtype=F64)
     u = _u(scale)
     b = L._expmap0(torch.cat([torch.zeros(1, dtype=F64), _u(b_scale, (6,), seed=2)]), c)
     _assert_same(
-        lambda u, b: LF.exp0_transport(u, b, c), lambda u, b: LK.exp0_transport(u, b, c), [u, b]
+        lambda u, b: LF.exp0_transport(u, b, c),
+        lambda u, b: LK.exp0_transport(u, L._project(b, c), c),
+        [u, b],
+        rel=1e-12 if scale <= 10 else 1e-10,
     )
 
 
@@ -146,7 +154,11 @@ def test_float32_gradients_within_rounding(manifold) -> None:
         fused, eager = BF.exp0_add, BK.exp0_add
         b64 = P._expmap0(_u(0.5, (6,), seed=2), torch.tensor(0.7, dtype=F64))
     else:
-        fused, eager = LF.exp0_transport, LK.exp0_transport
+        fused = LF.exp0_transport
+
+        def eager(u, b, c):
+            return LK.exp0_transport(u, L._project(b, c), c)
+
         b64 = L._expmap0(
             torch.cat([torch.zeros(1, dtype=F64), _u(0.5, (6,), seed=2)]),
             torch.tensor(0.7, dtype=F64),

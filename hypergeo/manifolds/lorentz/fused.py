@@ -5,8 +5,9 @@ closed-form backward over per-row scalars (as :mod:`hypergeo.manifolds.ball.fuse
 - :func:`exp0_features`: ``exp_o((0, v)) = (cosh(rho) / s, phi v)``, ``phi = sinh(rho) /
   rho``, ``rho = s|v|``;
 - :func:`exp0_transport`: the bias step ``y_s = alpha u + b_s`` of
-  :func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport` (its time coordinate and the
-  clamp to the representable range stay eager autograd).
+  :func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport`, with the bias's projection and
+  the output's time coordinate (and their clamps to the representable range) in the same
+  Function.
 
 For ``out = phi(|x|) x`` the backward is ``phi g + ((psi - phi) / |x|^2) <g, x> x`` with
 ``psi`` the derivative of ``phi(|x|) |x|`` (the cancellation of ``psi - phi`` near 0 costs
@@ -98,14 +99,36 @@ class _Exp0Features(torch.autograd.Function):
         return torch.addcmul(phi * gs, slope * (_dot(gs, v) / n) + tslope * g0, v), None
 
 
+def _clamp_factor(xs: Tensor, lim: Tensor) -> tuple[Tensor, Tensor]:
+    """``(|x_s|, lim / max(|x_s|, lim))``: :func:`hypergeo.lorentz.project`'s clamp of the
+    spatial part to the representable range (a factor of exactly 1 inside)."""
+    n = _safe_norm(xs)
+    return n, lim / n.clamp_min(lim)
+
+
+def _clamp_backward(g: Tensor, xs: Tensor, n: Tensor, f: Tensor, lim: Tensor) -> Tensor:
+    """The gradient through ``x_s f``: ``f g``, minus ``f <g, x_s> x_s / |x_s|^2`` where the
+    clamp acts (the radial part is then constant)."""
+    k = torch.where(n > lim, -f * _dot(g, xs) / n / n, 0.0)
+    return torch.addcmul(f * g, k, xs)
+
+
 class _Transport(torch.autograd.Function):
-    """``y_s = alpha u + b_s`` of :func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport`
-    (its per-row scalars in float64 for lower precisions, as there); ``u: (R, D)``, ``b_s:
-    (D,)``."""
+    """The bias step of :func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport` as one
+    Function, with the bias's projection and the output's time coordinate folded in:
+    ``b_s`` clamped to the representable range (:func:`hypergeo.lorentz.project`), ``y_s =
+    alpha u + b_s`` (its per-row scalars in float64 for lower precisions, as there), ``y =
+    (sqrt(1/c + |y_s|^2), y_s)`` with ``y_s`` clamped the same way; ``u: (R, D)``, ``bias:
+    (D+1,)`` (its time coordinate is not read) ``-> (R, D+1)``."""
 
     @staticmethod
-    def forward(u: Tensor, bs: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+    def forward(u: Tensor, bias: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
         dtype = u.dtype
+        R = c.rsqrt()
+        lim = L._limit(R, dtype)
+        bs_raw = bias[1:]
+        nb, fb = _clamp_factor(bs_raw, lim)
+        bs = bs_raw * fb
         wide = dtype if u.device.type == "mps" else torch.float64
         cw = c.to(wide)
         s = cw.sqrt()
@@ -136,7 +159,11 @@ class _Transport(torch.autograd.Function):
         alpha_q = torch.where(inside, cw * chc, 0.0).to(dtype)
         alpha_b2 = torch.where(inside, cw * shc / (2.0 * Cb), 0.0).to(dtype)
         alpha = alpha.to(dtype)
-        return torch.addcmul(bs, alpha, u), alpha, alpha_n, alpha_q, alpha_b2, un.to(dtype)
+        ys = torch.addcmul(bs, alpha, u)
+        ny, fy = _clamp_factor(ys, lim)
+        x0 = torch.hypot(R.expand_as(ny), ny * fy)
+        out = torch.cat([x0, ys * fy], dim=-1)
+        return out, alpha, alpha_n, alpha_q, alpha_b2, un.to(dtype), ys, ny, fy, x0, nb, fb, lim
 
     @staticmethod
     def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor, Tensor], output: tuple) -> None:
@@ -148,16 +175,25 @@ class _Transport(torch.autograd.Function):
     def backward(  # type: ignore[override]
         ctx: Any, g: Tensor | None, *_: Tensor
     ) -> tuple[Tensor | None, Tensor | None, None]:
-        u, bs, alpha, alpha_n, alpha_q, alpha_b2, un = ctx.saved_tensors
+        u, bias, alpha, alpha_n, alpha_q, alpha_b2, un, ys, ny, fy, x0, nb, fb, lim = (
+            ctx.saved_tensors
+        )
         if g is None:
             return None, None, None
-        gu = _dot(g, u)
+        # the output: x0 = hypot(R, |y_s| f) (constant where clamped), spatial y_s f
+        g0, gs = g[..., :1], g[..., 1:]
+        gy = _clamp_backward(gs, ys, ny, fy, lim)
+        gy = torch.addcmul(gy, torch.where(ny > lim, 0.0, g0 / x0), ys)
+        bs = bias[1:] * fb
+        gu = _dot(gy, u)
         Rq = alpha_q * gu
         grad_u = grad_b = None
         if ctx.needs_input_grad[0]:
-            grad_u = torch.addcmul(torch.addcmul(alpha * g, alpha_n * (gu / un), u), Rq, bs)
+            grad_u = torch.addcmul(torch.addcmul(alpha * gy, alpha_n * (gu / un), u), Rq, bs)
         if ctx.needs_input_grad[1]:
-            grad_b = g.sum(0) + Rq.squeeze(-1) @ u + bs * (2.0 * (alpha_b2 * gu).sum())
+            gbs = gy.sum(0) + Rq.squeeze(-1) @ u + bs * (2.0 * (alpha_b2 * gu).sum())
+            gbs = _clamp_backward(gbs, bias[1:], nb, fb, lim)
+            grad_b = torch.cat([torch.zeros_like(gbs[:1]), gbs])
         return grad_u, grad_b, None
 
 
@@ -181,11 +217,10 @@ def exp0_features(v: Tensor, c: Tensor) -> Tensor:
 
 
 def exp0_transport(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
-    """:func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport` (``u: (..., D)``, ``b:
-    (D+1,)`` ``-> (..., D+1)``) with ``y_s`` from the fused Function where
-    :func:`~hypergeo.manifolds.ball.fused.fusable`."""
+    """:func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport` of the projected bias
+    (``hypergeo.lorentz.project(b)``): ``u: (..., D)``, ``b: (D+1,)`` ``-> (..., D+1)``; one
+    fused Function where :func:`~hypergeo.manifolds.ball.fused.fusable`."""
     if not fusable(c, u, b):
-        return kernels.exp0_transport(u, b, c)
+        return kernels.exp0_transport(u, L._project(b, c), c)
     lead, D = u.shape[:-1], u.shape[-1]
-    ys = _Transport.apply(u.reshape(-1, D), b[..., 1:], c)[0].view(*lead, D)
-    return L._with_time(ys, c.rsqrt())
+    return _Transport.apply(u.reshape(-1, D), b, c)[0].view(*lead, D + 1)

@@ -176,8 +176,9 @@ class Lorentz(HyperbolicManifold):
         if bias is None:
             return u if log else self.expmap0_features(u)
         c = self.curvature(u)
-        b = L._project(bias.to(u.dtype), c)
-        return kernels.exp0_transport_log0(u, b, c) if log else fused.exp0_transport(u, b, c)
+        if not log:  # the projection of the bias inside the fused Function
+            return fused.exp0_transport(u, bias.to(u.dtype), c)
+        return kernels.exp0_transport_log0(u, L._project(bias.to(u.dtype), c), c)
 
     @float32_math
     def from_curvature(self, x: Tensor, c: Tensor | float) -> Tensor:
