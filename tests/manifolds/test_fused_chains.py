@@ -63,7 +63,9 @@ def test_ball_exp0_add_equals_eager(scale, b_scale) -> None:
     c = torch.tensor(0.7, dtype=F64)
     u = _u(scale)
     b = P._expmap0(_u(b_scale, (6,), seed=2), c)
-    _assert_same(lambda u, b: BF.exp0_add(u, b, c), lambda u, b: BK.exp0_add(u, b, c), [u, b])
+    _assert_same(
+        lambda u, b: BF.exp0_add(u, b, c), lambda u, b: BK.exp0_add(u, P._project(b, c), c), [u, b]
+    )
 
 
 def test_ball_exp0_add_projected_rows_equal_eager() -> None:
@@ -73,10 +75,21 @@ def test_ball_exp0_add_projected_rows_equal_eager() -> None:
     u = _u(12.0, (30, 5))
     b = P._expmap0(_u(1.0, (5,), seed=3), c)
     y1, (gu1,) = _grads(lambda u: BF.exp0_add(u, b, c), [u])
-    y2, (gu2,) = _grads(lambda u: BK.exp0_add(u, b, c), [u])
+    y2, (gu2,) = _grads(lambda u: BK.exp0_add(u, P._project(b, c), c), [u])
     assert bool((c.sqrt() * y2.norm(dim=-1) > 1 - 4 * torch.finfo(F64).eps).any())
     torch.testing.assert_close(y1, y2, rtol=0, atol=1e-15)
     torch.testing.assert_close(gu1, gu2, rtol=0, atol=1e-12 * float(gu2.abs().max()))
+
+
+def test_ball_bias_outside_the_ball_is_projected_as_eager() -> None:
+    """A bias beyond the boundary (a learnable curvature that grew): its projection, folded
+    into the Function, and that projection's gradient."""
+    c = torch.tensor(1.0, dtype=F64)
+    u = _u(0.5, (10, 5))
+    b = 1.3 * _u(1.0, (5,), seed=7) / _u(1.0, (5,), seed=7).norm()
+    _assert_same(
+        lambda u, b: BF.exp0_add(u, b, c), lambda u, b: BK.exp0_add(u, P._project(b, c), c), [u, b]
+    )
 
 
 def test_ball_exp0_add_nearly_opposite_equals_eager() -> None:
@@ -85,7 +98,9 @@ def test_ball_exp0_add_nearly_opposite_equals_eager() -> None:
     b = P._expmap0(_u(1.0, (6,), seed=4), c)
     jitter = 1 + 1e-9 * _u(1.0, (8, 1), seed=5)
     u = -P._logmap0(b, c).expand(8, 6) * jitter
-    _assert_same(lambda u, b: BF.exp0_add(u, b, c), lambda u, b: BK.exp0_add(u, b, c), [u, b])
+    _assert_same(
+        lambda u, b: BF.exp0_add(u, b, c), lambda u, b: BK.exp0_add(u, P._project(b, c), c), [u, b]
+    )
 
 
 def test_ball_gradcheck() -> None:
@@ -151,7 +166,11 @@ def test_float32_gradients_within_rounding(manifold) -> None:
     """float32 fused gradients against the float64 eager ones: within 32 float32 ulps of the
     gradient's scale at these radii (the eager float32 chain's own error is 1-6 ulps here)."""
     if manifold == "ball":
-        fused, eager = BF.exp0_add, BK.exp0_add
+        fused = BF.exp0_add
+
+        def eager(u, b, c):
+            return BK.exp0_add(u, P._project(b, c), c)
+
         b64 = P._expmap0(_u(0.5, (6,), seed=2), torch.tensor(0.7, dtype=F64))
     else:
         fused = LF.exp0_transport

@@ -137,6 +137,10 @@ def _bias_forward(u: Tensor, b: Tensor, c: Tensor) -> tuple[Tensor, tuple[Tensor
     exp(-2 s|u|)``, to rounding)."""
     eps = torch.finfo(u.dtype).eps
     s = c.sqrt()
+    rmax = P._max_radius(u.dtype)
+    sb_raw = s * _norm(b)  # the bias's projection (P._project), folded in
+    fb = rmax / sb_raw.clamp_min(rmax)
+    b = b * fb
     su = (s * torch.linalg.vector_norm(u, dim=-1, keepdim=True)).clamp_min(_tiny(u.dtype))
     t_raw = torch.tanh(su)
     t = t_raw.clamp(max=1.0 - eps)
@@ -151,20 +155,19 @@ def _bias_forward(u: Tensor, b: Tensor, c: Tensor) -> tuple[Tensor, tuple[Tensor
     Pw, Pu = Ly / den, c * w2 * alpha / den
     z = torch.addcmul(Pw * w, Pu, u)
     # the projection (P._project: the norm of the computed z), f = rmax / max(s|z|, rmax)
-    rmax = P._max_radius(u.dtype)
     sz = s * _norm(z)
     f = rmax / sz.clamp_min(rmax)
     # d alpha / d|u| over |u|: (tanh' - alpha) / |u|^2, tanh' = 0 where t is clamped
     alpha_n = (torch.where(t_raw > 1.0 - eps, 0.0, 1.0 - t_raw * t_raw) - alpha) * (c / su) / su
     Ly_n = torch.where(Ly_raw > eps * (2 - eps), -2 * c * alpha * Ly, 0.0)
     Lb_b2 = torch.where(1 - sb > eps / 2, -c, torch.zeros_like(c))
-    saved = (alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w, w2, den, Pw, Pu, f, sz)
+    saved = (alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w, w2, den, Pw, Pu, f, sz, sb_raw, fb)
     return z * f, saved
 
 
 class _Exp0Add(torch.autograd.Function):
-    """``exp_0(u) (+) b``, projected (:func:`~hypergeo.manifolds.ball.kernels.exp0_add`), with
-    a closed-form backward; ``u: (R, D)``, ``b: (D,)``.
+    """``exp_0(u) (+) project(b)``, projected (:func:`~hypergeo.manifolds.ball.kernels.exp0_add`
+    of the projected bias), with a closed-form backward; ``u: (R, D)``, ``b: (D,)``.
 
     The backward is the reverse pass of the explicit form ``z = P_w w + P_u u``, ``w = alpha u
     + b``, ``P_w = L_y / den``, ``P_u = c |w|^2 alpha / den``, ``den = L_y L_b + c |w|^2``,
@@ -188,9 +191,28 @@ class _Exp0Add(torch.autograd.Function):
     def backward(  # type: ignore[override]
         ctx: Any, g: Tensor | None, *_: Tensor
     ) -> tuple[Tensor | None, Tensor | None, None]:
-        u, b, c, out, alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w, w2, den, Pw, Pu, f, sz = (
-            ctx.saved_tensors
-        )
+        (
+            u,
+            b_raw,
+            c,
+            out,
+            alpha,
+            alpha_n,
+            Ly,
+            Ly_n,
+            Lb,
+            Lb_b2,
+            w,
+            w2,
+            den,
+            Pw,
+            Pu,
+            f,
+            sz,
+            sb_raw,
+            fb,
+        ) = ctx.saved_tensors
+        b = b_raw * fb
         if g is None:
             return None, None, None
         rmax = P._max_radius(u.dtype)
@@ -212,13 +234,17 @@ class _Exp0Add(torch.autograd.Function):
             grad_u = torch.addcmul(grad_u, d_alpha * alpha_n + d_Ly * Ly_n, u)
         if ctx.needs_input_grad[1]:  # b through w and through L_b = 1 - c |b|^2
             grad_b = gw.sum(0) + b * (2 * Lb_b2 * (d_den * Ly).sum())
+            # through the projection b = fb b_raw (its radial part constant where it acts)
+            k = torch.where(sb_raw > rmax, -fb * (grad_b @ b_raw) * c / (sb_raw * sb_raw), 0.0)
+            grad_b = torch.addcmul(fb * grad_b, k, b_raw)
         return grad_u, grad_b, None
 
 
 def exp0_add(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
-    """``exp_0(u) (+) b``, projected: ``u: (..., D)``, ``b: (D,)`` ``-> (..., D)``; the fused
-    Function where :func:`fusable`, else the eager kernel (the same values)."""
+    """``exp_0(u) (+) project(b)``, projected: ``u: (..., D)``, ``b: (D,)`` a bias point (its
+    projection onto the ball folded into the Function) ``-> (..., D)``; the fused Function
+    where :func:`fusable`, else the eager kernels (the same values)."""
     if not fusable(c, u, b):
-        return kernels.exp0_add(u, b, c)
+        return kernels.exp0_add(u, P._project(b, c), c)
     lead = u.shape[:-1]
     return _Exp0Add.apply(u.reshape(-1, u.shape[-1]), b, c)[0].view(*lead, u.shape[-1])

@@ -121,8 +121,9 @@ class PoincareBall(HyperbolicManifold, GyrovectorSpace):
         if bias is None:
             return u if log else fused.exp0(u, self.curvature(u))
         c = self.curvature(u)
-        b = P._project(bias.to(u.dtype), c)
-        return kernels.exp0_add_log0(u, b, c) if log else fused.exp0_add(u, b, c)
+        if not log:  # the bias's projection inside the fused Function
+            return fused.exp0_add(u, bias.to(u.dtype), c)
+        return kernels.exp0_add_log0(u, P._project(bias.to(u.dtype), c), c)
 
     @float32_math
     def linear(self, x: Tensor, weight: Tensor, bias: Tensor | None = None) -> Tensor:
