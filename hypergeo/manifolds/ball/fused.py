@@ -1,20 +1,21 @@
 r"""Fused per-point chains of the ball's layer hooks: autograd Functions with a closed-form
 backward over per-row scalars.
 
-Each map here is ``out = A u + B b`` (or ``phi(|x|) x``) with per-row scalars ``A``, ``B`` of
-``|u|`` and ``<u, b>``; eager autograd records every scalar step (about 100 recorded ops per
-Möbius linear layer, forward and backward), while the Jacobian-vector product is itself a
-few per-row scalars times ``g``, ``u`` and ``b``:
+Each map here is a few full-size vectors (``u``, ``b``, ``w = exp_0(u) + b``) times per-row
+scalars of their norms and inner products. Eager autograd records every scalar step (about
+300 recorded ops per Möbius linear layer, forward and backward); the reverse pass written
+out by hand is again a few per-row scalars times ``g``, ``u``, ``w`` and ``b``:
 
-.. math::
-    \bar u = A \bar z + \Big(\frac{A'}{|u|}\langle \bar z, u\rangle
-        + \frac{B'}{|u|}\langle \bar z, b\rangle\Big) u
-        + \big(A_q \langle \bar z, u\rangle + B_q \langle \bar z, b\rangle\big) b,
+- ``exp_0`` / ``log_0``, ``out = phi(|x|) x``: ``phi g + ((psi - phi) / |x|) <g, x / |x|> x``;
+- the bias step ``z = P_w w + P_u u`` (:class:`_Exp0Add`): the gradients of the scalars
+  ``P_w = L_y / den``, ``P_u = c |w|^2 alpha / den`` reach ``u`` and ``b`` through ``w``
+  itself, so no two cancelling coefficients are formed where ``exp_0(u)`` nearly cancels
+  ``b``.
 
-with ``'`` the derivative in ``|u|`` and ``_q`` in ``q = <u, b>``. So the backward costs two
-reductions and three full-size passes whatever the chain's length. The forwards are the
-eager kernels' own code (the values are identical); the backwards equal autograd through
-them to rounding (tests: float64 to 1e-12, ``gradcheck``). They are used where the curvature
+The forwards are the eager kernels' arithmetic (the same values to rounding; the bias step
+always in the kernel's explicit-``w`` form, which it takes when compiled or near
+cancellation); the backwards equal autograd through the eager kernels to rounding (tests:
+float64 to 1e-12 of the gradient's scale, ``gradcheck``). They are used where the curvature
 does not require grad (fixed curvature, or a learnable one under ``torch.no_grad``); a
 learnable curvature in training takes the eager kernels, whose autograd reaches ``c``.
 Device-agnostic torch only (no compiled extension); ``c`` is a tensor of the inputs' dtype.
@@ -62,7 +63,7 @@ class _Exp0(torch.autograd.Function):
     (``-phi / |u|^2`` where the projection clamps ``tanh``)."""
 
     @staticmethod
-    def forward(u: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+    def _compute(u: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
         n = _safe_norm(u).clamp_min(_tiny(u.dtype))
         t = torch.tanh(c.sqrt() * n)
         rmax = P._max_radius(u.dtype)
@@ -71,10 +72,11 @@ class _Exp0(torch.autograd.Function):
         return phi * u, phi, (psi - phi) / n, n
 
     @staticmethod
-    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor], output: tuple) -> None:
-        ctx.save_for_backward(inputs[0], *output[1:])
-        ctx.mark_non_differentiable(*output[1:])
-        ctx.set_materialize_grads(False)
+    def forward(ctx: Any, u: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        output = _Exp0._compute(u, c)
+        ctx.save_for_backward(u, *output[1:])
+        return output[0]
 
     @staticmethod
     def backward(ctx: Any, g: Tensor, *_: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
@@ -91,7 +93,7 @@ class _Log0(torch.autograd.Function):
     backward forms it)."""
 
     @staticmethod
-    def forward(y: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+    def _compute(y: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
         n = _norm(y)
         r = c.sqrt() * n
         a = P._artanh_ratio(r)
@@ -100,10 +102,11 @@ class _Log0(torch.autograd.Function):
         return a * y, a, (psi - a) / n, n
 
     @staticmethod
-    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor], output: tuple) -> None:
-        ctx.save_for_backward(inputs[0], *output[1:])
-        ctx.mark_non_differentiable(*output[1:])
-        ctx.set_materialize_grads(False)
+    def forward(ctx: Any, y: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        output = _Log0._compute(y, c)
+        ctx.save_for_backward(y, *output[1:])
+        return output[0]
 
     @staticmethod
     def backward(ctx: Any, g: Tensor, *_: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
@@ -116,13 +119,13 @@ class _Log0(torch.autograd.Function):
 def exp0(u: Tensor, c: Tensor) -> Tensor:
     """``exp_0(u)``, ``u: (..., D) -> (..., D)``: the fused Function where :func:`fusable`,
     else the eager kernel (the same values)."""
-    return _Exp0.apply(u, c)[0] if fusable(c, u) else P._expmap0(u, c)
+    return _Exp0.apply(u, c) if fusable(c, u) else P._expmap0(u, c)
 
 
 def log0(y: Tensor, c: Tensor) -> Tensor:
     """``log_0(y)``, ``y: (..., D) -> (..., D)``: the fused Function where :func:`fusable`,
     else the eager kernel (the same values)."""
-    return _Log0.apply(y, c)[0] if fusable(c, y) else P._logmap0(y, c)
+    return _Log0.apply(y, c) if fusable(c, y) else P._logmap0(y, c)
 
 
 # --- exp_0(u) (+) b: out = f (Pw b + K u) -----------------------------------------------------
@@ -176,16 +179,16 @@ class _Exp0Add(torch.autograd.Function):
     autograd through the explicit kernel (no cancelling ``u`` and ``b`` coefficients)."""
 
     @staticmethod
-    def forward(u: Tensor, b: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+    def _compute(u: Tensor, b: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
         out, saved = _bias_forward(u, b, c)
         return out, *saved
 
     @staticmethod
-    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor, Tensor], output: tuple) -> None:
-        u, b, c = inputs
+    def forward(ctx: Any, u: Tensor, b: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        output = _Exp0Add._compute(u, b, c)
         ctx.save_for_backward(u, b, c, *output)
-        ctx.mark_non_differentiable(*output[1:])
-        ctx.set_materialize_grads(False)
+        return output[0]
 
     @staticmethod
     def backward(  # type: ignore[override]
@@ -247,4 +250,4 @@ def exp0_add(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     if not fusable(c, u, b):
         return kernels.exp0_add(u, P._project(b, c), c)
     lead = u.shape[:-1]
-    return _Exp0Add.apply(u.reshape(-1, u.shape[-1]), b, c)[0].view(*lead, u.shape[-1])
+    return _Exp0Add.apply(u.reshape(-1, u.shape[-1]), b, c).view(*lead, u.shape[-1])

@@ -45,7 +45,7 @@ class _Log0Features(torch.autograd.Function):
     backward ``phi g + ((1 / sqrt(1 + S^2) - phi) / |x_s|^2) <g, x_s> x_s``."""
 
     @staticmethod
-    def forward(xs: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+    def _compute(xs: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
         n = _norm(xs)
         S = c.sqrt() * n
         phi = torch.asinh(S) / S
@@ -53,10 +53,11 @@ class _Log0Features(torch.autograd.Function):
         return phi * xs, phi, (psi - phi) / n, n
 
     @staticmethod
-    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor], output: tuple) -> None:
-        ctx.save_for_backward(inputs[0], *output[1:])
-        ctx.mark_non_differentiable(*output[1:])
-        ctx.set_materialize_grads(False)
+    def forward(ctx: Any, xs: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        output = _Log0Features._compute(xs, c)
+        ctx.save_for_backward(xs, *output[1:])
+        return output[0]
 
     @staticmethod
     def backward(ctx: Any, g: Tensor | None, *_: Tensor) -> tuple[Tensor | None, None]:  # type: ignore[override]
@@ -71,7 +72,7 @@ class _Exp0Features(torch.autograd.Function):
     :func:`hypergeo.lorentz.expmap0` on ``(0, v)``), with the closed-form backward."""
 
     @staticmethod
-    def forward(v: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+    def _compute(v: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
         s = c.sqrt()
         n = _safe_norm(v).clamp_min(_tiny(v.dtype))
         rho = s * n
@@ -85,10 +86,11 @@ class _Exp0Features(torch.autograd.Function):
         return out, phi, slope, tslope, n
 
     @staticmethod
-    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor], output: tuple) -> None:
-        ctx.save_for_backward(inputs[0], *output[1:])
-        ctx.mark_non_differentiable(*output[1:])
-        ctx.set_materialize_grads(False)
+    def forward(ctx: Any, v: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        output = _Exp0Features._compute(v, c)
+        ctx.save_for_backward(v, *output[1:])
+        return output[0]
 
     @staticmethod
     def backward(ctx: Any, g: Tensor | None, *_: Tensor) -> tuple[Tensor | None, None]:  # type: ignore[override]
@@ -122,7 +124,7 @@ class _Transport(torch.autograd.Function):
     (D+1,)`` (its time coordinate is not read) ``-> (R, D+1)``."""
 
     @staticmethod
-    def forward(u: Tensor, bias: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+    def _compute(u: Tensor, bias: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
         dtype = u.dtype
         R = c.rsqrt()
         lim = L._limit(R, dtype)
@@ -166,10 +168,11 @@ class _Transport(torch.autograd.Function):
         return out, alpha, alpha_n, alpha_q, alpha_b2, un.to(dtype), ys, ny, fy, x0, nb, fb, lim
 
     @staticmethod
-    def setup_context(ctx: Any, inputs: tuple[Tensor, Tensor, Tensor], output: tuple) -> None:
-        ctx.save_for_backward(inputs[0], inputs[1], *output[1:])
-        ctx.mark_non_differentiable(*output[1:])
-        ctx.set_materialize_grads(False)
+    def forward(ctx: Any, u: Tensor, bias: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        output = _Transport._compute(u, bias, c)
+        ctx.save_for_backward(u, bias, *output[1:])
+        return output[0]
 
     @staticmethod
     def backward(  # type: ignore[override]
@@ -202,7 +205,7 @@ def log0_features(x: Tensor, c: Tensor) -> Tensor:
     where :func:`~hypergeo.manifolds.ball.fused.fusable`, else the eager arithmetic."""
     xs = x[..., 1:]
     if fusable(c, x):
-        return _Log0Features.apply(xs, c)[0]
+        return _Log0Features.apply(xs, c)
     S = c.sqrt() * _norm(xs)
     return (torch.asinh(S) / S) * xs
 
@@ -212,7 +215,7 @@ def exp0_features(v: Tensor, c: Tensor) -> Tensor:
     :func:`~hypergeo.manifolds.ball.fused.fusable`, else :func:`hypergeo.lorentz.expmap0`'s
     kernel."""
     if fusable(c, v):
-        return _Exp0Features.apply(v, c)[0]
+        return _Exp0Features.apply(v, c)
     return L._expmap0(torch.cat([torch.zeros_like(v[..., :1]), v], dim=-1), c)
 
 
@@ -223,4 +226,4 @@ def exp0_transport(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     if not fusable(c, u, b):
         return kernels.exp0_transport(u, L._project(b, c), c)
     lead, D = u.shape[:-1], u.shape[-1]
-    return _Transport.apply(u.reshape(-1, D), b, c)[0].view(*lead, D + 1)
+    return _Transport.apply(u.reshape(-1, D), b, c).view(*lead, D + 1)
