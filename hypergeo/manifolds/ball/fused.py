@@ -1,0 +1,253 @@
+r"""Fused per-point chains of the ball's layer hooks: autograd Functions with a closed-form
+backward over per-row scalars.
+
+Each map here is a few full-size vectors (``u``, ``b``, ``w = exp_0(u) + b``) times per-row
+scalars of their norms and inner products. Eager autograd records every scalar step (about
+300 recorded ops per Möbius linear layer, forward and backward); the reverse pass written
+out by hand is again a few per-row scalars times ``g``, ``u``, ``w`` and ``b``:
+
+- ``exp_0`` / ``log_0``, ``out = phi(|x|) x``: ``phi g + ((psi - phi) / |x|) <g, x / |x|> x``;
+- the bias step ``z = P_w w + P_u u`` (:class:`_Exp0Add`): the gradients of the scalars
+  ``P_w = L_y / den``, ``P_u = c |w|^2 alpha / den`` reach ``u`` and ``b`` through ``w``
+  itself, so no two cancelling coefficients are formed where ``exp_0(u)`` nearly cancels
+  ``b``.
+
+The forwards are the eager kernels' arithmetic (the same values to rounding; the bias step
+always in the kernel's explicit-``w`` form, which it takes when compiled or near
+cancellation); the backwards equal autograd through the eager kernels to rounding (tests:
+float64 to 1e-12 of the gradient's scale, ``gradcheck``). They are used where the curvature
+does not require grad (fixed curvature, or a learnable one under ``torch.no_grad``); a
+learnable curvature in training takes the eager kernels, whose autograd reaches ``c``.
+Device-agnostic torch only (no compiled extension); ``c`` is a tensor of the inputs' dtype.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from ..numerics import norm as _norm
+from ..numerics import safe_norm as _safe_norm
+from ..numerics import sq as _sq
+from ..numerics import tiny as _tiny
+from . import kernels
+from . import math as P
+
+__all__ = ["exp0", "exp0_add", "fusable", "log0"]
+
+
+def fusable(c: Tensor, *tensors: Tensor) -> bool:
+    """Whether the fused Functions apply: the curvature needs no gradient and the inputs are
+    floating point (half precision included: the same formulas run in the input's dtype)."""
+    return not c.requires_grad and all(t.is_floating_point() for t in tensors)
+
+
+def _dot(a: Tensor, b: Tensor) -> Tensor:
+    """``<a, b>`` over the last axis, keepdim (one fused reduction)."""
+    return torch.linalg.vecdot(a, b).unsqueeze(-1)
+
+
+# --- exp_0 and log_0: out = phi(|x|) x ---------------------------------------------------------
+#
+# d(phi(|x|) x) = phi dx + (phi'(|x|) / |x|) <dx, x> x, and phi' / |x| = (psi - phi) / |x|^2
+# with psi the derivative of phi(|x|) |x| in |x|: sech^2(r) for exp_0, 1 / (1 - r^2) for log_0
+# (r = s|x|). Near 0, psi - phi ~ r^2 cancels to an absolute error of eps, which the factor
+# <dx, x> x / |x|^2 keeps at eps |dx|: the gradient is exact to rounding without a series.
+
+
+class _Exp0(torch.autograd.Function):
+    """``exp_0(u) = min(tanh(s|u|), rmax) u / (s|u|)`` (:func:`hypergeo.poincare.expmap0`'s
+    kernel) with the closed-form backward ``phi g + ((sech^2 - phi) / |u|^2) <g, u> u``
+    (``-phi / |u|^2`` where the projection clamps ``tanh``)."""
+
+    @staticmethod
+    def _compute(u: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        n = _safe_norm(u).clamp_min(_tiny(u.dtype))
+        t = torch.tanh(c.sqrt() * n)
+        rmax = P._max_radius(u.dtype)
+        phi = t.clamp_max(rmax) / (c.sqrt() * n)
+        psi = torch.where(t > rmax, 0.0, 1.0 - t * t)
+        return phi * u, phi, (psi - phi) / n, n
+
+    @staticmethod
+    def forward(ctx: Any, u: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        output = _Exp0._compute(u, c)
+        ctx.save_for_backward(u, *output[1:])
+        return output[0]
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor, *_: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
+        u, phi, slope, n = ctx.saved_tensors
+        if g is None:
+            return None, None
+        return torch.addcmul(phi * g, slope * (_dot(g, u) / n), u), None
+
+
+class _Log0(torch.autograd.Function):
+    """``log_0(y) = artanh(s|y|) y / (s|y|)`` (:func:`hypergeo.poincare.logmap0`'s kernel)
+    with the closed-form backward ``a g + ((1 / (1 - r^2) - a) / |y|^2) <g, y> y`` (``-a /
+    |y|^2`` where the ``artanh`` argument is clamped; ``1 - r^2`` as autograd's ``atanh``
+    backward forms it)."""
+
+    @staticmethod
+    def _compute(y: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        n = _norm(y)
+        r = c.sqrt() * n
+        a = P._artanh_ratio(r)
+        top = 1.0 - torch.finfo(y.dtype).eps / 2
+        psi = torch.where(r > top, 0.0, 1.0 / (1.0 - r * r))
+        return a * y, a, (psi - a) / n, n
+
+    @staticmethod
+    def forward(ctx: Any, y: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        output = _Log0._compute(y, c)
+        ctx.save_for_backward(y, *output[1:])
+        return output[0]
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor, *_: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
+        y, a, slope, n = ctx.saved_tensors
+        if g is None:
+            return None, None
+        return torch.addcmul(a * g, slope * (_dot(g, y) / n), y), None
+
+
+def exp0(u: Tensor, c: Tensor) -> Tensor:
+    """``exp_0(u)``, ``u: (..., D) -> (..., D)``: the fused Function where :func:`fusable`,
+    else the eager kernel (the same values)."""
+    return _Exp0.apply(u, c) if fusable(c, u) else P._expmap0(u, c)
+
+
+def log0(y: Tensor, c: Tensor) -> Tensor:
+    """``log_0(y)``, ``y: (..., D) -> (..., D)``: the fused Function where :func:`fusable`,
+    else the eager kernel (the same values)."""
+    return _Log0.apply(y, c) if fusable(c, y) else P._logmap0(y, c)
+
+
+# --- exp_0(u) (+) b: out = f (Pw b + K u) -----------------------------------------------------
+
+
+def _bias_forward(u: Tensor, b: Tensor, c: Tensor) -> tuple[Tensor, tuple[Tensor, ...]]:
+    """``exp_0(u) (+) b``, projected, as :func:`~hypergeo.manifolds.ball.kernels.exp0_add`
+    computes it with the explicit ``w = y + b`` (``z = P_w w + P_u u``; the form the kernel
+    takes when compiled or where ``y`` nearly cancels ``b``, accurate everywhere: no guard, no
+    host synchronisation), and the per-row scalars of the backward; ``u: (R, D)``, ``b:
+    (D,)``. ``L_y = sech^2(s|u|)`` as ``1 / cosh^2`` (the kernel's ``4 e / (1 + e)^2``, ``e =
+    exp(-2 s|u|)``, to rounding)."""
+    eps = torch.finfo(u.dtype).eps
+    s = c.sqrt()
+    rmax = P._max_radius(u.dtype)
+    sb_raw = s * _norm(b)  # the bias's projection (P._project), folded in
+    fb = rmax / sb_raw.clamp_min(rmax)
+    b = b * fb
+    su = (s * torch.linalg.vector_norm(u, dim=-1, keepdim=True)).clamp_min(_tiny(u.dtype))
+    t_raw = torch.tanh(su)
+    t = t_raw.clamp(max=1.0 - eps)
+    Ly_raw = torch.cosh(su).square().reciprocal()
+    Ly = Ly_raw.clamp_min(eps * (2 - eps))
+    alpha = t / su
+    sb = s * torch.linalg.vector_norm(b)
+    Lb = (1 - sb).clamp_min(eps / 2) * (1 + sb)
+    w = torch.addcmul(b, alpha, u)  # y + b
+    w2 = _sq(w)
+    den = torch.addcmul(c * w2, Ly, Lb).clamp_min(torch.finfo(u.dtype).tiny)
+    Pw, Pu = Ly / den, c * w2 * alpha / den
+    z = torch.addcmul(Pw * w, Pu, u)
+    # the projection (P._project: the norm of the computed z), f = rmax / max(s|z|, rmax)
+    sz = s * _norm(z)
+    f = rmax / sz.clamp_min(rmax)
+    # d alpha / d|u| over |u|: (tanh' - alpha) / |u|^2, tanh' = 0 where t is clamped
+    alpha_n = (torch.where(t_raw > 1.0 - eps, 0.0, 1.0 - t_raw * t_raw) - alpha) * (c / su) / su
+    Ly_n = torch.where(Ly_raw > eps * (2 - eps), -2 * c * alpha * Ly, 0.0)
+    Lb_b2 = torch.where(1 - sb > eps / 2, -c, torch.zeros_like(c))
+    saved = (alpha, alpha_n, Ly, Ly_n, Lb, Lb_b2, w, w2, den, Pw, Pu, f, sz, sb_raw, fb)
+    return z * f, saved
+
+
+class _Exp0Add(torch.autograd.Function):
+    """``exp_0(u) (+) project(b)``, projected (:func:`~hypergeo.manifolds.ball.kernels.exp0_add`
+    of the projected bias), with a closed-form backward; ``u: (R, D)``, ``b: (D,)``.
+
+    The backward is the reverse pass of the explicit form ``z = P_w w + P_u u``, ``w = alpha u
+    + b``, ``P_w = L_y / den``, ``P_u = c |w|^2 alpha / den``, ``den = L_y L_b + c |w|^2``,
+    on per-row scalars: the ``|w|^2`` term reaches ``u`` and ``b`` through the vector ``w``
+    itself, so where ``exp_0(u)`` nearly cancels ``b`` the gradient keeps the accuracy of
+    autograd through the explicit kernel (no cancelling ``u`` and ``b`` coefficients)."""
+
+    @staticmethod
+    def _compute(u: Tensor, b: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
+        out, saved = _bias_forward(u, b, c)
+        return out, *saved
+
+    @staticmethod
+    def forward(ctx: Any, u: Tensor, b: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        output = _Exp0Add._compute(u, b, c)
+        ctx.save_for_backward(u, b, c, *output)
+        return output[0]
+
+    @staticmethod
+    def backward(  # type: ignore[override]
+        ctx: Any, g: Tensor | None, *_: Tensor
+    ) -> tuple[Tensor | None, Tensor | None, None]:
+        (
+            u,
+            b_raw,
+            c,
+            out,
+            alpha,
+            alpha_n,
+            Ly,
+            Ly_n,
+            Lb,
+            Lb_b2,
+            w,
+            w2,
+            den,
+            Pw,
+            Pu,
+            f,
+            sz,
+            sb_raw,
+            fb,
+        ) = ctx.saved_tensors
+        b = b_raw * fb
+        if g is None:
+            return None, None, None
+        rmax = P._max_radius(u.dtype)
+        # out = f z, f = rmax / max(s|z|, rmax): grad_z = f g + m z, m = -f <g, z> / |z|^2
+        # where the projection acts (<g, z> = <g, out> / f, m z = (m / f) out)
+        tiny = torch.finfo(u.dtype).tiny
+        z2 = (sz * sz / c).clamp_min(tiny)  # |z|^2
+        m = torch.where(sz > rmax, -_dot(g, out) / z2, 0.0)
+        gz = torch.addcmul(f * g, m / f, out)
+        GW, GU = _dot(gz, w), _dot(gz, u)
+        d_den = -(GW * Pw + GU * Pu) / den
+        d_Ly = GW / den + d_den * Lb
+        d_w2 = c * (GU * alpha / den + d_den)
+        gw = torch.addcmul(Pw * gz, 2 * d_w2, w)  # the gradient reaching w = alpha u + b
+        d_alpha = GU * c * w2 / den + _dot(gw, u)
+        grad_u = grad_b = None
+        if ctx.needs_input_grad[0]:
+            grad_u = torch.addcmul(Pu * gz, alpha, gw)
+            grad_u = torch.addcmul(grad_u, d_alpha * alpha_n + d_Ly * Ly_n, u)
+        if ctx.needs_input_grad[1]:  # b through w and through L_b = 1 - c |b|^2
+            grad_b = gw.sum(0) + b * (2 * Lb_b2 * (d_den * Ly).sum())
+            # through the projection b = fb b_raw (its radial part constant where it acts)
+            k = torch.where(sb_raw > rmax, -fb * (grad_b @ b_raw) * c / (sb_raw * sb_raw), 0.0)
+            grad_b = torch.addcmul(fb * grad_b, k, b_raw)
+        return grad_u, grad_b, None
+
+
+def exp0_add(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
+    """``exp_0(u) (+) project(b)``, projected: ``u: (..., D)``, ``b: (D,)`` a bias point (its
+    projection onto the ball folded into the Function) ``-> (..., D)``; the fused Function
+    where :func:`fusable`, else the eager kernels (the same values)."""
+    if not fusable(c, u, b):
+        return kernels.exp0_add(u, P._project(b, c), c)
+    lead = u.shape[:-1]
+    return _Exp0Add.apply(u.reshape(-1, u.shape[-1]), b, c).view(*lead, u.shape[-1])
