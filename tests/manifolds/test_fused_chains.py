@@ -230,3 +230,53 @@ def test_learnable_curvature_takes_the_eager_path(cls) -> None:
     ya.sum().backward()
     grads = [p.grad for n, p in learn.named_parameters()]
     assert grads and all(g is not None and torch.isfinite(g).all() for g in grads)
+
+
+def _second(f, inputs, seed=2):
+    """A Hessian-vector product through ``f``: the gradient of ``<grad f . g, v>``."""
+    xs = [t.detach().clone().requires_grad_() for t in inputs]
+    y = f(*xs)
+    gen = torch.Generator().manual_seed(seed)
+    g = torch.randn(y.shape, generator=gen, dtype=y.dtype)
+    first = torch.autograd.grad(y, xs, g, create_graph=True)
+    vs = [torch.randn(t.shape, generator=gen, dtype=t.dtype) for t in first]
+    total = sum((a * v).sum() for a, v in zip(first, vs, strict=True))
+    return [t.detach() for t in first], torch.autograd.grad(total, xs)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 0.3, 1.0, 3.0])
+def test_double_backward_is_the_eager_one(scale) -> None:
+    """The closed-form backwards work on per-row scalars saved without a graph: a
+    differentiable backward (``create_graph=True``) goes through the eager kernels, so
+    Hessian-vector products are the eager composition's (they were silently wrong: 0.24 off
+    on a Möbius linear layer's). ``gradgradcheck`` on the fused Functions too."""
+    c = torch.tensor(0.7, dtype=F64)
+    u = _u(scale, (7, 4))
+    b = 0.3 * _u(1.0, (4,), seed=1)
+    bl = torch.cat([torch.zeros(1, dtype=F64), b])
+    x = L._expmap0(torch.cat([torch.zeros(7, 1, dtype=F64), u], dim=-1), c)
+    cases = [
+        (lambda u: BF.exp0(u, c), lambda u: P._expmap0(u, c), [u]),
+        (lambda y: BF.log0(y, c), lambda y: P._logmap0(y, c), [P._expmap0(u, c)]),
+        (
+            lambda u, b: BF.exp0_add(u, b, c),
+            lambda u, b: BK.exp0_add(u, P._project(b, c), c),
+            [u, b],
+        ),
+        (lambda v: LF.exp0_features(v, c), lambda v: LF._exp0_features_eager(v, c), [u]),
+        (lambda x: LF.log0_features(x, c), lambda x: LF._log0_features_eager(x[..., 1:], c), [x]),
+        (
+            lambda u, b: LF.exp0_transport(u, b, c),
+            lambda u, b: LK.exp0_transport(u, L._project(b, c), c),
+            [u, bl],
+        ),
+    ]
+    for fused, eager, inputs in cases:
+        f1, h1 = _second(fused, inputs)
+        f2, h2 = _second(eager, inputs)
+        for a, e in zip(f1 + list(h1), f2 + list(h2), strict=True):
+            tol = 1e-10 * max(1.0, float(e.abs().max()))
+            torch.testing.assert_close(a, e, rtol=0, atol=tol)
+        if scale <= 1.0:  # farther out, finite differences straddle the ball's clamps
+            leaves = [t.detach().clone().requires_grad_() for t in inputs]
+            assert torch.autograd.gradgradcheck(fused, leaves)

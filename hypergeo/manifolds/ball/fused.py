@@ -23,6 +23,7 @@ Device-agnostic torch only (no compiled extension); ``c`` is a tensor of the inp
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import torch
@@ -35,7 +36,7 @@ from ..numerics import tiny as _tiny
 from . import kernels
 from . import math as P
 
-__all__ = ["exp0", "exp0_add", "fusable", "log0"]
+__all__ = ["eager_vjp", "exp0", "exp0_add", "fusable", "log0"]
 
 
 def fusable(c: Tensor, *tensors: Tensor) -> bool:
@@ -47,6 +48,24 @@ def fusable(c: Tensor, *tensors: Tensor) -> bool:
 def _dot(a: Tensor, b: Tensor) -> Tensor:
     """``<a, b>`` over the last axis, keepdim (one fused reduction)."""
     return torch.linalg.vecdot(a, b).unsqueeze(-1)
+
+
+def eager_vjp(
+    eager: Callable[..., Tensor], inputs: tuple[Tensor, ...], needs: tuple[bool, ...], g: Tensor
+) -> tuple[Tensor | None, ...]:
+    """The backward of a fused Function as autograd through its ``eager`` form, for a
+    backward that is itself differentiable (``create_graph=True``: double backward, Hessian-
+    vector products). The closed-form backwards work on per-row scalars saved without a
+    graph, so their own derivatives would be wrong; every Function here takes this path when
+    its backward runs with grad mode on. ``inputs`` are the Function's saved inputs (the
+    graph's own tensors), ``needs`` its ``ctx.needs_input_grad``; ``None`` where not needed."""
+    with torch.enable_grad():
+        args = tuple(t if n else t.detach() for t, n in zip(inputs, needs, strict=False))
+        args += inputs[len(needs) :]
+        out = eager(*args)
+        wanted = [a for a, n in zip(args, needs, strict=False) if n]
+        grads = iter(torch.autograd.grad(out, wanted, g, create_graph=True, allow_unused=True))
+    return tuple(next(grads) if n else None for n in needs)
 
 
 # --- exp_0 and log_0: out = phi(|x|) x ---------------------------------------------------------
@@ -76,6 +95,7 @@ class _Exp0(torch.autograd.Function):
         # one output: the backward's per-row scalars are saved, not returned
         output = _Exp0._compute(u, c)
         ctx.save_for_backward(u, *output[1:])
+        ctx.c = c
         return output[0]
 
     @staticmethod
@@ -83,6 +103,8 @@ class _Exp0(torch.autograd.Function):
         u, phi, slope, n = ctx.saved_tensors
         if g is None:
             return None, None
+        if torch.is_grad_enabled():  # a differentiable backward: through the eager kernel
+            return eager_vjp(P._expmap0, (u, ctx.c), ctx.needs_input_grad, g)
         return torch.addcmul(phi * g, slope * (_dot(g, u) / n), u), None
 
 
@@ -106,6 +128,7 @@ class _Log0(torch.autograd.Function):
         # one output: the backward's per-row scalars are saved, not returned
         output = _Log0._compute(y, c)
         ctx.save_for_backward(y, *output[1:])
+        ctx.c = c
         return output[0]
 
     @staticmethod
@@ -113,6 +136,8 @@ class _Log0(torch.autograd.Function):
         y, a, slope, n = ctx.saved_tensors
         if g is None:
             return None, None
+        if torch.is_grad_enabled():  # a differentiable backward: through the eager kernel
+            return eager_vjp(P._logmap0, (y, ctx.c), ctx.needs_input_grad, g)
         return torch.addcmul(a * g, slope * (_dot(g, y) / n), y), None
 
 
@@ -218,6 +243,8 @@ class _Exp0Add(torch.autograd.Function):
         b = b_raw * fb
         if g is None:
             return None, None, None
+        if torch.is_grad_enabled():  # a differentiable backward: through the eager kernels
+            return eager_vjp(_exp0_add_eager, (u, b_raw, c), ctx.needs_input_grad, g)
         rmax = P._max_radius(u.dtype)
         # out = f z, f = rmax / max(s|z|, rmax): grad_z = f g + m z, m = -f <g, z> / |z|^2
         # where the projection acts (<g, z> = <g, out> / f, m z = (m / f) out)
@@ -243,11 +270,16 @@ class _Exp0Add(torch.autograd.Function):
         return grad_u, grad_b, None
 
 
+def _exp0_add_eager(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
+    """The eager composition :class:`_Exp0Add` fuses."""
+    return kernels.exp0_add(u, P._project(b, c), c)
+
+
 def exp0_add(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     """``exp_0(u) (+) project(b)``, projected: ``u: (..., D)``, ``b: (D,)`` a bias point (its
     projection onto the ball folded into the Function) ``-> (..., D)``; the fused Function
     where :func:`fusable`, else the eager kernels (the same values)."""
     if not fusable(c, u, b):
-        return kernels.exp0_add(u, P._project(b, c), c)
+        return _exp0_add_eager(u, b, c)
     lead = u.shape[:-1]
     return _Exp0Add.apply(u.reshape(-1, u.shape[-1]), b, c).view(*lead, u.shape[-1])

@@ -26,7 +26,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..ball.fused import fusable
+from ..ball.fused import eager_vjp, fusable
 from ..numerics import norm as _norm
 from ..numerics import safe_norm as _safe_norm
 from ..numerics import tiny as _tiny
@@ -57,6 +57,7 @@ class _Log0Features(torch.autograd.Function):
         # one output: the backward's per-row scalars are saved, not returned
         output = _Log0Features._compute(xs, c)
         ctx.save_for_backward(xs, *output[1:])
+        ctx.c = c
         return output[0]
 
     @staticmethod
@@ -64,6 +65,8 @@ class _Log0Features(torch.autograd.Function):
         xs, phi, slope, n = ctx.saved_tensors
         if g is None:
             return None, None
+        if torch.is_grad_enabled():  # a differentiable backward: through the eager arithmetic
+            return eager_vjp(_log0_features_eager, (xs, ctx.c), ctx.needs_input_grad, g)
         return torch.addcmul(phi * g, slope * (_dot(g, xs) / n), xs), None
 
 
@@ -90,6 +93,7 @@ class _Exp0Features(torch.autograd.Function):
         # one output: the backward's per-row scalars are saved, not returned
         output = _Exp0Features._compute(v, c)
         ctx.save_for_backward(v, *output[1:])
+        ctx.c = c
         return output[0]
 
     @staticmethod
@@ -97,6 +101,8 @@ class _Exp0Features(torch.autograd.Function):
         v, phi, slope, tslope, n = ctx.saved_tensors
         if g is None:
             return None, None
+        if torch.is_grad_enabled():  # a differentiable backward: through the eager kernel
+            return eager_vjp(_exp0_features_eager, (v, ctx.c), ctx.needs_input_grad, g)
         g0, gs = g[..., :1], g[..., 1:]
         return torch.addcmul(phi * gs, slope * (_dot(gs, v) / n) + tslope * g0, v), None
 
@@ -172,6 +178,7 @@ class _Transport(torch.autograd.Function):
         # one output: the backward's per-row scalars are saved, not returned
         output = _Transport._compute(u, bias, c)
         ctx.save_for_backward(u, bias, *output[1:])
+        ctx.c = c
         return output[0]
 
     @staticmethod
@@ -183,6 +190,8 @@ class _Transport(torch.autograd.Function):
         )
         if g is None:
             return None, None, None
+        if torch.is_grad_enabled():  # a differentiable backward: through the eager kernels
+            return eager_vjp(_transport_eager, (u, bias, ctx.c), ctx.needs_input_grad, g)
         # the output: x0 = hypot(R, |y_s| f) (constant where clamped), spatial y_s f
         g0, gs = g[..., :1], g[..., 1:]
         gy = _clamp_backward(gs, ys, ny, fy, lim)
@@ -200,14 +209,26 @@ class _Transport(torch.autograd.Function):
         return grad_u, grad_b, None
 
 
+def _log0_features_eager(xs: Tensor, c: Tensor) -> Tensor:
+    S = c.sqrt() * _norm(xs)
+    return (torch.asinh(S) / S) * xs
+
+
+def _exp0_features_eager(v: Tensor, c: Tensor) -> Tensor:
+    return L._expmap0(torch.cat([torch.zeros_like(v[..., :1]), v], dim=-1), c)
+
+
+def _transport_eager(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
+    return kernels.exp0_transport(u, L._project(b, c), c)
+
+
 def log0_features(x: Tensor, c: Tensor) -> Tensor:
     """The spatial part of ``log_o(x)``, ``x: (..., D+1) -> (..., D)``: the fused Function
     where :func:`~hypergeo.manifolds.ball.fused.fusable`, else the eager arithmetic."""
     xs = x[..., 1:]
     if fusable(c, x):
         return _Log0Features.apply(xs, c)
-    S = c.sqrt() * _norm(xs)
-    return (torch.asinh(S) / S) * xs
+    return _log0_features_eager(xs, c)
 
 
 def exp0_features(v: Tensor, c: Tensor) -> Tensor:
@@ -216,7 +237,7 @@ def exp0_features(v: Tensor, c: Tensor) -> Tensor:
     kernel."""
     if fusable(c, v):
         return _Exp0Features.apply(v, c)
-    return L._expmap0(torch.cat([torch.zeros_like(v[..., :1]), v], dim=-1), c)
+    return _exp0_features_eager(v, c)
 
 
 def exp0_transport(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
@@ -224,6 +245,6 @@ def exp0_transport(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     (``hypergeo.lorentz.project(b)``): ``u: (..., D)``, ``b: (D+1,)`` ``-> (..., D+1)``; one
     fused Function where :func:`~hypergeo.manifolds.ball.fused.fusable`."""
     if not fusable(c, u, b):
-        return kernels.exp0_transport(u, L._project(b, c), c)
+        return _transport_eager(u, b, c)
     lead, D = u.shape[:-1], u.shape[-1]
     return _Transport.apply(u.reshape(-1, D), b, c).view(*lead, D + 1)
