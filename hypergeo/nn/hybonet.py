@@ -24,6 +24,7 @@ from ..graph.neighbourhoods import EdgeList
 from ..manifolds import Manifold
 from ..manifolds import validation as V
 from ._checks import check_features, check_manifold, check_on, check_positive_int
+from ._graph_cache import GraphCache, context_of
 from ._precision import as_float32, check_inputs
 from .conv import Norm, _check_weights, gcn_edges
 
@@ -167,6 +168,10 @@ class LorentzConv(nn.Module):
         add_self_loops: add each node's self loop where it has none. Default ``True``.
         normalize: ``"mean"``, ``"sym"`` or ``None`` (see :func:`~hypergeo.nn.gcn_edges`).
             Default ``"mean"``.
+        cached: reuse the prepared graph (checks, self loops, normalised weights, the sort
+            by target) while called with the same, unmodified ``edge_index`` /
+            ``edge_weight`` tensors (:class:`HGCNConv`'s ``cached``, PyG's
+            ``GCNConv(cached=True)``). Default ``False``.
 
     Shapes:
         ``x: (..., N, D_in + 1)``, ``edge_index: (2, E)``, ``edge_weight: (E,)`` or ``None``
@@ -193,8 +198,11 @@ class LorentzConv(nn.Module):
         act: nn.Module | Callable[[Tensor], Tensor] | None = None,
         add_self_loops: bool = True,
         normalize: Norm = "mean",
+        cached: bool = False,
     ) -> None:
         super().__init__()
+        self.cached = bool(cached)
+        self._graph_cache = GraphCache()
         self.linear = LorentzLinear(
             in_channels, out_channels, manifold, bias=bias, dropout=dropout, scale=scale, act=act
         )
@@ -204,7 +212,8 @@ class LorentzConv(nn.Module):
         gcn_edges(torch.zeros(2, 0, dtype=torch.long), 0, normalize=normalize)  # checks it
 
     def reset_parameters(self) -> None:
-        """Re-initialise the linear layer."""
+        """Re-initialise the linear layer; forget the cached graph (``cached=True``)."""
+        self._graph_cache.clear()
         self.linear.reset_parameters()
 
     def forward(self, x: Tensor, edge_index: Tensor, edge_weight: Tensor | None = None) -> Tensor:
@@ -213,20 +222,29 @@ class LorentzConv(nn.Module):
         if half is not None:
             return as_float32(self, half, x, edge_index, edge_weight)
         check_features(x, "x", self.manifold.ambient_dim(self.in_channels), min_ndim=2)
+        if self.cached:
+            build = lambda: self._edges(x, edge_index, edge_weight)  # noqa: E731
+            graph = self._graph_cache.get(edge_index, edge_weight, context_of(x), build)
+        else:
+            graph = self._edges(x, edge_index, edge_weight)
+        h = self.linear(x)
+        with V.trusted():
+            return self.manifold.neighbourhood_midpoint(h, graph)
+
+    def _edges(self, x: Tensor, edge_index: Tensor, edge_weight: Tensor | None) -> EdgeList:
+        """The checked edge list of this call with its self loops and normalised weights."""
         N = x.shape[-2]
         e = check_edge_index(edge_index, N)
         if e.device != x.device:
             raise ValueError(f"edge_index must be on the device of x, {x.device}, got {e.device}")
         if edge_weight is not None:
             _check_weights(edge_weight, e.shape[1], x)
-        h = self.linear(x)
         e, w = gcn_edges(
             e,
             N,
             edge_weight,
             add_self_loops=self.add_self_loops,
             normalize=self.normalize,
-            dtype=h.dtype,
+            dtype=x.dtype,
         )
-        with V.trusted():
-            return self.manifold.neighbourhood_midpoint(h, EdgeList(e[0], e[1], N, w))
+        return EdgeList(e[0], e[1], N, w)

@@ -77,3 +77,31 @@ def test_cached_errors_still_raised() -> None:
     with pytest.raises(ValueError, match="edge_index"):
         layer(x, edge_index=torch.tensor([[0, 1], [1, 9]]))
     assert "cached=True" in repr(layer)
+
+
+def test_lorentz_conv_cached() -> None:
+    """``LorentzConv(cached=True)``: the same outputs and gradients as uncached, one prepared
+    graph while the tensors are unchanged, a fresh one after an in-place edit."""
+    from hypergeo.nn import LorentzConv
+
+    H = hypergeo.Lorentz()
+    torch.manual_seed(0)
+    a, b = LorentzConv(4, 3, H, cached=True), LorentzConv(4, 3, H)
+    b.load_state_dict(a.state_dict())
+    x = H.expmap0_features(0.3 * torch.randn(6, 4))
+    e = torch.tensor([[0, 1, 2, 3, 4, 5, 1], [1, 2, 3, 4, 5, 0, 0]])
+    w = torch.rand(7)
+    for _ in range(2):
+        torch.testing.assert_close(a(x, e, w), b(x, e, w))
+    first = a._graph_cache._graph
+    assert first is not None
+    a(x, e, w).sum().backward()
+    b(x, e, w).sum().backward()
+    for (name, pa), pb in zip(a.named_parameters(), b.parameters(), strict=True):
+        torch.testing.assert_close(pa.grad, pb.grad, msg=name)
+    assert a._graph_cache._graph is first
+    e[0, 0] = 2
+    torch.testing.assert_close(a(x, e, w), b(x, e, w))
+    assert a._graph_cache._graph is not first
+    a.reset_parameters()
+    assert a._graph_cache._graph is None
