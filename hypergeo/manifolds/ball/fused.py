@@ -24,7 +24,7 @@ Device-agnostic torch only (no compiled extension); ``c`` is a tensor of the inp
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor
@@ -36,7 +36,7 @@ from ..numerics import tiny as _tiny
 from . import kernels
 from . import math as P
 
-__all__ = ["eager_vjp", "exp0", "exp0_add", "fusable", "log0"]
+__all__ = ["Radial", "RadialForm", "dot", "eager_vjp", "exp0", "exp0_add", "fusable", "log0"]
 
 
 def fusable(c: Tensor, *tensors: Tensor) -> bool:
@@ -45,7 +45,7 @@ def fusable(c: Tensor, *tensors: Tensor) -> bool:
     return not c.requires_grad and all(t.is_floating_point() for t in tensors)
 
 
-def _dot(a: Tensor, b: Tensor) -> Tensor:
+def dot(a: Tensor, b: Tensor) -> Tensor:
     """``<a, b>`` over the last axis, keepdim (one fused reduction)."""
     return torch.linalg.vecdot(a, b).unsqueeze(-1)
 
@@ -76,81 +76,76 @@ def eager_vjp(
 # <dx, x> x / |x|^2 keeps at eps |dx|: the gradient is exact to rounding without a series.
 
 
-class _Exp0(torch.autograd.Function):
+class RadialForm(NamedTuple):
+    """A map ``out = phi(|x|) x`` for :class:`Radial`: ``compute(x, c) -> (out, phi, slope,
+    |x|)`` with ``slope = (psi - phi) / |x|`` (``psi`` the derivative of ``phi(|x|) |x|``
+    in ``|x|``) and its eager form ``eager(x, c) -> out`` (a differentiable backward's)."""
+
+    compute: Callable[[Tensor, Tensor], tuple[Tensor, Tensor, Tensor, Tensor]]
+    eager: Callable[[Tensor, Tensor], Tensor]
+
+
+class Radial(torch.autograd.Function):
+    """``out = phi(|x|) x`` of a :class:`RadialForm` with the closed-form backward ``phi g +
+    slope <g, x> x / |x|``; ``x: (..., D)``, ``c`` the curvature (no gradient)."""
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor, c: Tensor, form: RadialForm) -> Tensor:  # type: ignore[override]
+        # one output: the backward's per-row scalars are saved, not returned
+        out, phi, slope, n = form.compute(x, c)
+        ctx.save_for_backward(x, phi, slope, n)
+        ctx.c, ctx.form = c, form
+        return out
+
+    @staticmethod
+    def backward(ctx: Any, g: Tensor, *_: Tensor) -> tuple[Tensor | None, None, None]:  # type: ignore[override]
+        x, phi, slope, n = ctx.saved_tensors
+        if g is None:
+            return None, None, None
+        if torch.is_grad_enabled():  # a differentiable backward: through the eager form
+            (gx,) = eager_vjp(ctx.form.eager, (x, ctx.c), ctx.needs_input_grad[:1], g)
+        else:
+            gx = torch.addcmul(phi * g, slope * (dot(g, x) / n), x)
+        return gx, None, None
+
+
+def _exp0_compute(u: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """``exp_0(u) = min(tanh(s|u|), rmax) u / (s|u|)`` (:func:`hypergeo.poincare.expmap0`'s
-    kernel) with the closed-form backward ``phi g + ((sech^2 - phi) / |u|^2) <g, u> u``
-    (``-phi / |u|^2`` where the projection clamps ``tanh``)."""
-
-    @staticmethod
-    def _compute(u: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
-        n = _safe_norm(u).clamp_min(_tiny(u.dtype))
-        t = torch.tanh(c.sqrt() * n)
-        rmax = P._max_radius(u.dtype)
-        phi = t.clamp_max(rmax) / (c.sqrt() * n)
-        psi = torch.where(t > rmax, 0.0, 1.0 - t * t)
-        return phi * u, phi, (psi - phi) / n, n
-
-    @staticmethod
-    def forward(ctx: Any, u: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
-        # one output: the backward's per-row scalars are saved, not returned
-        output = _Exp0._compute(u, c)
-        ctx.save_for_backward(u, *output[1:])
-        ctx.c = c
-        return output[0]
-
-    @staticmethod
-    def backward(ctx: Any, g: Tensor, *_: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
-        u, phi, slope, n = ctx.saved_tensors
-        if g is None:
-            return None, None
-        if torch.is_grad_enabled():  # a differentiable backward: through the eager kernel
-            return eager_vjp(P._expmap0, (u, ctx.c), ctx.needs_input_grad, g)
-        return torch.addcmul(phi * g, slope * (_dot(g, u) / n), u), None
+    kernel), ``psi = sech^2(s|u|)`` (0 where the projection clamps ``tanh``)."""
+    n = _safe_norm(u).clamp_min(_tiny(u.dtype))
+    t = torch.tanh(c.sqrt() * n)
+    rmax = P._max_radius(u.dtype)
+    phi = t.clamp_max(rmax) / (c.sqrt() * n)
+    psi = torch.where(t > rmax, 0.0, 1.0 - t * t)
+    return phi * u, phi, (psi - phi) / n, n
 
 
-class _Log0(torch.autograd.Function):
-    """``log_0(y) = artanh(s|y|) y / (s|y|)`` (:func:`hypergeo.poincare.logmap0`'s kernel)
-    with the closed-form backward ``a g + ((1 / (1 - r^2) - a) / |y|^2) <g, y> y`` (``-a /
-    |y|^2`` where the ``artanh`` argument is clamped; ``1 - r^2`` as autograd's ``atanh``
-    backward forms it)."""
+def _log0_compute(y: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``log_0(y) = artanh(s|y|) y / (s|y|)`` (:func:`hypergeo.poincare.logmap0`'s kernel),
+    ``psi = 1 / (1 - r^2)`` as autograd's ``atanh`` backward forms it (0 where the
+    ``artanh`` argument is clamped)."""
+    n = _norm(y)
+    r = c.sqrt() * n
+    a = P._artanh_ratio(r)
+    top = 1.0 - torch.finfo(y.dtype).eps / 2
+    psi = torch.where(r > top, 0.0, 1.0 / (1.0 - r * r))
+    return a * y, a, (psi - a) / n, n
 
-    @staticmethod
-    def _compute(y: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
-        n = _norm(y)
-        r = c.sqrt() * n
-        a = P._artanh_ratio(r)
-        top = 1.0 - torch.finfo(y.dtype).eps / 2
-        psi = torch.where(r > top, 0.0, 1.0 / (1.0 - r * r))
-        return a * y, a, (psi - a) / n, n
 
-    @staticmethod
-    def forward(ctx: Any, y: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
-        # one output: the backward's per-row scalars are saved, not returned
-        output = _Log0._compute(y, c)
-        ctx.save_for_backward(y, *output[1:])
-        ctx.c = c
-        return output[0]
-
-    @staticmethod
-    def backward(ctx: Any, g: Tensor, *_: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
-        y, a, slope, n = ctx.saved_tensors
-        if g is None:
-            return None, None
-        if torch.is_grad_enabled():  # a differentiable backward: through the eager kernel
-            return eager_vjp(P._logmap0, (y, ctx.c), ctx.needs_input_grad, g)
-        return torch.addcmul(a * g, slope * (_dot(g, y) / n), y), None
+_EXP0 = RadialForm(_exp0_compute, P._expmap0)
+_LOG0 = RadialForm(_log0_compute, P._logmap0)
 
 
 def exp0(u: Tensor, c: Tensor) -> Tensor:
     """``exp_0(u)``, ``u: (..., D) -> (..., D)``: the fused Function where :func:`fusable`,
     else the eager kernel (the same values)."""
-    return _Exp0.apply(u, c) if fusable(c, u) else P._expmap0(u, c)
+    return Radial.apply(u, c, _EXP0) if fusable(c, u) else P._expmap0(u, c)
 
 
 def log0(y: Tensor, c: Tensor) -> Tensor:
     """``log_0(y)``, ``y: (..., D) -> (..., D)``: the fused Function where :func:`fusable`,
     else the eager kernel (the same values)."""
-    return _Log0.apply(y, c) if fusable(c, y) else P._logmap0(y, c)
+    return Radial.apply(y, c, _LOG0) if fusable(c, y) else P._logmap0(y, c)
 
 
 # --- exp_0(u) (+) b: out = f (Pw b + K u) -----------------------------------------------------
@@ -250,14 +245,14 @@ class _Exp0Add(torch.autograd.Function):
         # where the projection acts (<g, z> = <g, out> / f, m z = (m / f) out)
         tiny = torch.finfo(u.dtype).tiny
         z2 = (sz * sz / c).clamp_min(tiny)  # |z|^2
-        m = torch.where(sz > rmax, -_dot(g, out) / z2, 0.0)
+        m = torch.where(sz > rmax, -dot(g, out) / z2, 0.0)
         gz = torch.addcmul(f * g, m / f, out)
-        GW, GU = _dot(gz, w), _dot(gz, u)
+        GW, GU = dot(gz, w), dot(gz, u)
         d_den = -(GW * Pw + GU * Pu) / den
         d_Ly = GW / den + d_den * Lb
         d_w2 = c * (GU * alpha / den + d_den)
         gw = torch.addcmul(Pw * gz, 2 * d_w2, w)  # the gradient reaching w = alpha u + b
-        d_alpha = GU * c * w2 / den + _dot(gw, u)
+        d_alpha = GU * c * w2 / den + dot(gw, u)
         grad_u = grad_b = None
         if ctx.needs_input_grad[0]:
             grad_u = torch.addcmul(Pu * gz, alpha, gw)

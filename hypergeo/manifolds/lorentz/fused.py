@@ -26,7 +26,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..ball.fused import eager_vjp, fusable
+from ..ball.fused import Radial, RadialForm, eager_vjp, fusable
+from ..ball.fused import dot as _dot
 from ..numerics import norm as _norm
 from ..numerics import safe_norm as _safe_norm
 from ..numerics import tiny as _tiny
@@ -36,38 +37,15 @@ from . import math as L
 __all__ = ["exp0_features", "exp0_transport", "log0_features"]
 
 
-def _dot(a: Tensor, b: Tensor) -> Tensor:
-    return torch.linalg.vecdot(a, b).unsqueeze(-1)
-
-
-class _Log0Features(torch.autograd.Function):
-    """``asinh(s|x_s|) x_s / (s|x_s|)`` (``Lorentz.logmap0_features``' arithmetic) with the
-    backward ``phi g + ((1 / sqrt(1 + S^2) - phi) / |x_s|^2) <g, x_s> x_s``."""
-
-    @staticmethod
-    def _compute(xs: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
-        n = _norm(xs)
-        S = c.sqrt() * n
-        phi = torch.asinh(S) / S
-        psi = torch.rsqrt(S * S + 1.0)  # torch's asinh backward
-        return phi * xs, phi, (psi - phi) / n, n
-
-    @staticmethod
-    def forward(ctx: Any, xs: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
-        # one output: the backward's per-row scalars are saved, not returned
-        output = _Log0Features._compute(xs, c)
-        ctx.save_for_backward(xs, *output[1:])
-        ctx.c = c
-        return output[0]
-
-    @staticmethod
-    def backward(ctx: Any, g: Tensor | None, *_: Tensor) -> tuple[Tensor | None, None]:  # type: ignore[override]
-        xs, phi, slope, n = ctx.saved_tensors
-        if g is None:
-            return None, None
-        if torch.is_grad_enabled():  # a differentiable backward: through the eager arithmetic
-            return eager_vjp(_log0_features_eager, (xs, ctx.c), ctx.needs_input_grad, g)
-        return torch.addcmul(phi * g, slope * (_dot(g, xs) / n), xs), None
+def _log0_features_compute(xs: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """``asinh(s|x_s|) x_s / (s|x_s|)`` (``Lorentz.logmap0_features``' arithmetic) for
+    :class:`~hypergeo.manifolds.ball.fused.Radial`: ``psi = 1 / sqrt(1 + S^2)``, torch's
+    ``asinh`` backward."""
+    n = _norm(xs)
+    S = c.sqrt() * n
+    phi = torch.asinh(S) / S
+    psi = torch.rsqrt(S * S + 1.0)
+    return phi * xs, phi, (psi - phi) / n, n
 
 
 class _Exp0Features(torch.autograd.Function):
@@ -214,6 +192,9 @@ def _log0_features_eager(xs: Tensor, c: Tensor) -> Tensor:
     return (torch.asinh(S) / S) * xs
 
 
+_LOG0_FEATURES = RadialForm(_log0_features_compute, _log0_features_eager)
+
+
 def _exp0_features_eager(v: Tensor, c: Tensor) -> Tensor:
     return L._expmap0(torch.cat([torch.zeros_like(v[..., :1]), v], dim=-1), c)
 
@@ -227,7 +208,7 @@ def log0_features(x: Tensor, c: Tensor) -> Tensor:
     where :func:`~hypergeo.manifolds.ball.fused.fusable`, else the eager arithmetic."""
     xs = x[..., 1:]
     if fusable(c, x):
-        return _Log0Features.apply(xs, c)
+        return Radial.apply(xs, c, _LOG0_FEATURES)
     return _log0_features_eager(xs, c)
 
 
