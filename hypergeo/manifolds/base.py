@@ -501,6 +501,19 @@ class CurvedManifold(Manifold):
         """``c`` as a Python float when it is fixed (not learnable), else ``None``."""
         return self._fixed_c
 
+    def _fused_row_step(
+        self, adam_rows: Callable[..., None], sgd_rows: Callable[..., None]
+    ) -> RowStep:
+        """The :class:`RowStep` of a model's fused per-row kernels: ``c`` a Python float when
+        fixed (cast by each op to the rows' dtype; the float is also the batching key), else
+        the detached parameter (keyed by this manifold)."""
+        if self.learnable:
+            c: float | Tensor = self.curvature().detach()
+            key: Hashable = id(self)
+        else:
+            c = key = float(self.fixed_c)  # type: ignore[arg-type]
+        return RowStep("fused", c=c, key=key, adam_rows=adam_rows, sgd_rows=sgd_rows)
+
     def extra_repr(self) -> str:
         value = float(self.c.detach()) if self.learnable else self._fixed_c
         return f"c={value:.4g}, learnable={self.learnable}"

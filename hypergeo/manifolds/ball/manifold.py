@@ -166,9 +166,4 @@ class PoincareBall(HyperbolicManifold, GyrovectorSpace):
     def row_step(self) -> RowStep:
         """The fused per-row kernels of :mod:`hypergeo.manifolds.ball.rows`; ``c`` a float
         when fixed (cast by each op to the rows' dtype), else the detached parameter."""
-        if self.learnable:
-            c: float | Tensor = self.curvature().detach()
-            key: object = id(self)
-        else:
-            c = key = float(self.fixed_c)  # type: ignore[arg-type]
-        return RowStep("fused", c=c, key=key, adam_rows=rows.adam_rows, sgd_rows=rows.sgd_rows)
+        return self._fused_row_step(rows.adam_rows, rows.sgd_rows)

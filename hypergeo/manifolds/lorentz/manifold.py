@@ -131,12 +131,7 @@ class Lorentz(HyperbolicManifold):
         """The fused per-row kernels of :mod:`hypergeo.manifolds.lorentz.rows` (closed forms on
         per-row scalars, the generic path's vector formulas for far rows and long steps);
         ``c`` a float when fixed, else the detached parameter (as the ball's)."""
-        if self.learnable:
-            c: float | Tensor = self.curvature().detach()
-            key: object = id(self)
-        else:
-            c = key = float(self.fixed_c)  # type: ignore[arg-type]
-        return RowStep("fused", c=c, key=key, adam_rows=rows.adam_rows, sgd_rows=rows.sgd_rows)
+        return self._fused_row_step(rows.adam_rows, rows.sgd_rows)
 
     # --- the ball ------------------------------------------------------------------------
 
