@@ -201,10 +201,10 @@ def radii_table(nodes: int, edges: int) -> list[str]:
     calls: list[str] = []
     ball, lor = BK.midpoint_ball, LK.centroid_lorentz
 
-    def ball_probe(x: torch.Tensor, nb: object, c: torch.Tensor) -> torch.Tensor:
+    def ball_probe(x: torch.Tensor, nb: object, c: torch.Tensor, *steps: object) -> torch.Tensor:
         r = float((c.sqrt() * x.detach().norm(dim=-1)).max())
         calls.append(f"max s norm(x) = {r:.3f}: {_tier(BK.midpoint_work_dtype(x.dtype, r))}")
-        return ball(x, nb, c)
+        return ball(x, nb, c, *steps)
 
     def lor_probe(x: torch.Tensor, nb: object, c: torch.Tensor) -> torch.Tensor:
         C = float(torch.sqrt(1 + c * x.detach()[..., 1:].double().square().sum(-1)).max())

@@ -33,6 +33,7 @@ MACHINE_SENSITIVE = (
     "graph/test_knn_lorentz.py",
     "graph/test_select.py",
     "manifolds/test_fused_chains.py",
+    "manifolds/test_fused_midpoint.py",
     "manifolds/test_lorentz_edge.py",
     "manifolds/test_lorentz_far.py",
     "manifolds/test_lorentz_float32.py",

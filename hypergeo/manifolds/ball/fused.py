@@ -36,7 +36,18 @@ from ..numerics import tiny as _tiny
 from . import kernels
 from . import math as P
 
-__all__ = ["Radial", "RadialForm", "dot", "eager_vjp", "exp0", "exp0_add", "fusable", "log0"]
+__all__ = [
+    "MIDPOINT",
+    "Radial",
+    "RadialForm",
+    "dot",
+    "eager_vjp",
+    "exp0",
+    "exp0_add",
+    "fusable",
+    "log0",
+    "midpoint",
+]
 
 
 def fusable(c: Tensor, *tensors: Tensor) -> bool:
@@ -278,3 +289,124 @@ def exp0_add(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
         return _exp0_add_eager(u, b, c)
     lead = u.shape[:-1]
     return _Exp0Add.apply(u.reshape(-1, u.shape[-1]), b, c).view(*lead, u.shape[-1])
+
+
+# --- the Einstein midpoint's per-point and per-target steps -------------------------------------
+#
+# points: P = [x / L, 1 / L, |x|^2 / L], L = 1 - c|x|^2; with d(1 / L) = 2c (1 / L)^2 <x, dx>
+# and 1 + c|x|^2 / L = 1 / L, grad_x = G_S / L + 2 (c <G_S, x> + c G_A + G_B) x / L^2.
+# finish: m = 2 S / den, den = A + c S_2 + sqrt(Q), Q = W^2 + 4 c A spread, spread = S_2 -
+# |S|^2 / A: every term but S itself is a per-row scalar of (|S|^2, A, S_2, W).
+
+
+class _MidpointPoints(torch.autograd.Function):
+    """:func:`~hypergeo.manifolds.ball.kernels.midpoint_points` with the closed-form backward
+    ``G_S / L + 2 (c <G_S, x> + c G_A + G_B) x / L^2``; ``x: (..., M, D)``, ``c`` without
+    gradient, ``work`` the working dtype."""
+
+    @staticmethod
+    def forward(ctx: Any, x: Tensor, c: Tensor, work: torch.dtype) -> Tensor:  # type: ignore[override]
+        xw, cw = x.to(work), c.to(work)
+        n2 = dot(xw, xw)
+        invL = 1.0 / (1.0 - cw * n2)
+        ctx.save_for_backward(x, c, xw, invL)
+        ctx.work = work
+        return torch.cat([invL * xw, invL, invL * n2], -1)
+
+    @staticmethod
+    def backward(ctx: Any, G: Tensor) -> tuple[Tensor | None, None, None]:  # type: ignore[override]
+        x, c, xw, invL = ctx.saved_tensors
+        if torch.is_grad_enabled():  # a differentiable backward: through the eager form
+            work = ctx.work
+            (gx,) = eager_vjp(lambda x, c: kernels.midpoint_points(x, c, work), (x, c), (True,), G)
+            return gx, None, None
+        GS, GA, GB = G.split([x.shape[-1], 1, 1], dim=-1)
+        cw = c.to(ctx.work)
+        coef = (2.0 * invL * invL) * torch.addcmul(GB, cw, dot(GS, xw) + GA)
+        return torch.addcmul(invL * GS, coef, xw).to(x.dtype), None, None
+
+
+class _MidpointFinish(torch.autograd.Function):
+    """:func:`~hypergeo.manifolds.ball.kernels.midpoint_finish` with a closed-form backward
+    over per-row scalars: ``sums: (..., N, D + 2)`` in the working dtype, ``W`` a tensor
+    ``(..., N, 1)`` or a number, ``c`` without gradient, ``dtype`` the output's."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any, sums: Tensor, W: Tensor | float, c: Tensor, dtype: torch.dtype
+    ) -> Tensor:
+        work = sums.dtype
+        cw = c.to(work)
+        S, A, S2 = sums.split([sums.shape[-1] - 2, 1, 1], dim=-1)
+        floor = 1e-300 if work == torch.float64 else torch.finfo(work).tiny
+        tiny = torch.finfo(work).tiny
+        Af = A.clamp_min(floor)
+        SS = dot(S, S)
+        spread_raw = S2 - SS / Af
+        spread = spread_raw.clamp_min(0.0)
+        Ap = torch.where(A.abs() < tiny, tiny, A)
+        Q_raw = W * W + 4 * cw * Ap * spread
+        sq = torch.sqrt(Q_raw.clamp_min(tiny))
+        den = A + cw * S2 + sq
+        m = (2 * S / den).to(dtype)
+        # the projection (kernels.project_midpoint), in the output dtype
+        eps = torch.finfo(dtype).eps
+        rm = (c.sqrt() * torch.linalg.vector_norm(m, dim=-1, keepdim=True)).clamp_min(_tiny(dtype))
+        k = torch.where(rm > 1.0 - eps, (1.0 - eps) / rm, 1.0)
+        Wt = W if isinstance(W, Tensor) else None
+        ctx.save_for_backward(sums, Wt, c, m, k, rm, A, Af, Ap, SS, spread_raw, spread, Q_raw)
+        ctx.more, ctx.W, ctx.dtype = (sq, den), W, dtype  # (intermediates: not saved inputs)
+        return m * k
+
+    @staticmethod
+    def backward(  # type: ignore[override]
+        ctx: Any, g: Tensor
+    ) -> tuple[Tensor | None, Tensor | None, None, None]:
+        sums, Wt, c, m, k, rm, A, Af, Ap, SS, spread_raw, spread, Q_raw = ctx.saved_tensors
+        sq, den = ctx.more
+        if torch.is_grad_enabled():  # a differentiable backward: through the eager form
+            dtype, needs = ctx.dtype, ctx.needs_input_grad
+            if Wt is None:  # a number: no gradient
+                W = ctx.W
+                (gs,) = eager_vjp(
+                    lambda s, c: kernels.midpoint_finish(s, W, c, dtype), (sums, c), needs[:1], g
+                )
+                return gs, None, None, None
+            gs, gw = eager_vjp(
+                lambda s, w, c: kernels.midpoint_finish(s, w, c, dtype), (sums, Wt, c), needs[:2], g
+            )
+            return gs, gw, None, None
+        work = sums.dtype
+        eps = torch.finfo(ctx.dtype).eps
+        tiny = torch.finfo(work).tiny
+        floor = 1e-300 if work == torch.float64 else tiny
+        cw = c.to(work)
+        S = sums[..., :-2]
+        # out = k m: where the projection acts, grad_m = k (g - <g, m> m / |m|^2)
+        m2 = (rm * rm / c).clamp_min(torch.finfo(ctx.dtype).tiny)
+        proj = torch.where(rm > 1.0 - eps, k * dot(g, m) / m2, 0.0)
+        gm = torch.addcmul(k * g, proj, m, value=-1.0).to(work)
+        g_den = -2 * dot(gm, S) / (den * den)
+        gQ = torch.where(Q_raw >= tiny, g_den / (2 * sq), 0.0)
+        g_spread = torch.where(spread_raw >= 0, gQ * (4 * cw) * Ap, 0.0)
+        gA = g_den + torch.where(A.abs() < tiny, 0.0, gQ * (4 * cw) * spread)
+        gA = gA + torch.where(A.ge(floor), g_spread * SS / (Af * Af), 0.0)
+        gS2 = g_den * cw + g_spread
+        gS = torch.addcmul((2 / den) * gm, -2 * g_spread / Af, S)
+        gW = None
+        if ctx.needs_input_grad[1]:
+            gW = (gQ * 2 * Wt).sum_to_size(Wt.shape)
+        return torch.cat([gS, gA, gS2], -1), gW, None, None
+
+
+MIDPOINT = kernels.MidpointSteps(
+    lambda x, c, work: _MidpointPoints.apply(x, c, work),
+    lambda sums, W, c, dtype: _MidpointFinish.apply(sums, W, c, dtype),
+)
+
+
+def midpoint(x: Tensor, nb: Any, c: Tensor) -> Tensor:
+    """The Einstein midpoint of every neighbourhood
+    (:func:`~hypergeo.manifolds.ball.kernels.midpoint_ball`), its one-product tiers' steps
+    the fused Functions where :func:`fusable` (the same values)."""
+    return kernels.midpoint_ball(x, nb, c, MIDPOINT if fusable(c, x) else None)

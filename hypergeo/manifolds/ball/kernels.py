@@ -9,7 +9,8 @@ is what keeps the hyperbolic layers within a small factor of their Euclidean ver
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, NamedTuple
 
 import torch
 from torch import Tensor
@@ -162,8 +163,59 @@ def midpoint_work_dtype(dtype: torch.dtype, r_max: float) -> torch.dtype | None:
     return None
 
 
+class MidpointSteps(NamedTuple):
+    """The two per-point / per-target steps of :func:`midpoint_ball`'s one-product tiers
+    (their eager forms below; the fused Functions of :mod:`hypergeo.manifolds.ball.fused`):
+
+    - ``points(x, c, work) -> (..., M, D + 2)``: ``[x / L, 1 / L, |x|^2 / L]`` per point in
+      the ``work`` dtype, ``L = 1 - c|x|^2``;
+    - ``finish(sums, W, c, dtype) -> (..., N, D)``: the projected midpoint from the
+      neighbourhood sums ``[S, A, sum a|x|^2]`` and ``W = sum w``, in ``dtype``.
+    """
+
+    points: Callable[[Tensor, Tensor, torch.dtype], Tensor]
+    finish: Callable[[Tensor, Tensor | float, Tensor, torch.dtype], Tensor]
+
+
+def midpoint_points(x: Tensor, c: Tensor, work: torch.dtype) -> Tensor:
+    """``[x / L, 1 / L, |x|^2 / L]``, ``L = 1 - c|x|^2`` (``|x|^2`` summed in ``work``: exact
+    to its rounding for float32 points in float64), ``(..., M, D) -> (..., M, D + 2)``."""
+    xw, cw = x.to(work), c.to(work)
+    n2 = (xw * xw).sum(dim=-1, keepdim=True)
+    invL = 1.0 / (1.0 - cw * n2)
+    return torch.cat([invL * xw, invL, invL * n2], -1)
+
+
+def midpoint_finish(sums: Tensor, W: Tensor | float, c: Tensor, dtype: torch.dtype) -> Tensor:
+    """The projected midpoint ``2 S / (A + c S_2 + sqrt(W^2 + 4 c A spread))`` in ``dtype``
+    from the sums ``[S, A, S_2 = sum a|x|^2]: (..., N, D + 2)`` (``spread = S_2 -
+    |S|^2 / A``, clamped at 0) in their working dtype, ``W`` their total weight."""
+    work = sums.dtype
+    cw = c.to(work)
+    # split, not slices: its backward is one cat, where each slice's would zero-fill a
+    # full (..., N, D + 2) gradient
+    S, A, S2 = sums.split([sums.shape[-1] - 2, 1, 1], dim=-1)
+    floor = 1e-300 if work == torch.float64 else torch.finfo(work).tiny
+    spread = (S2 - (S * S).sum(dim=-1, keepdim=True) / A.clamp_min(floor)).clamp_min(0.0)
+    Dsum = A + cw * S2  # sum a (1 + c|x|^2): non-negative terms, no cancellation
+    return project_midpoint(_midpoint_from_sums(S, A, Dsum, spread, W, cw).to(dtype), c)
+
+
+def project_midpoint(m: Tensor, c: Tensor) -> Tensor:
+    """``m`` scaled onto ``s|m| <= 1 - eps`` where rounding left it outside (the norm of the
+    computed ``m``, in its dtype)."""
+    eps = torch.finfo(m.dtype).eps
+    rm = (c.sqrt() * torch.linalg.vector_norm(m, dim=-1, keepdim=True)).clamp_min(_tiny(m.dtype))
+    return m * torch.where(rm > 1.0 - eps, (1.0 - eps) / rm, torch.ones_like(rm))
+
+
+EAGER_STEPS = MidpointSteps(midpoint_points, midpoint_finish)
+
+
 @float32_math
-def midpoint_ball(x: Tensor, nb: Neighbourhoods, c: Tensor) -> Tensor:
+def midpoint_ball(
+    x: Tensor, nb: Neighbourhoods, c: Tensor, steps: MidpointSteps | None = None
+) -> Tensor:
     r"""Einstein midpoint of every neighbourhood of ``nb`` over the points ``x: (..., M, D)``.
 
     The cancellation-free form of :func:`hypergeo.poincare.einstein_midpoint`: with
@@ -175,33 +227,23 @@ def midpoint_ball(x: Tensor, nb: Neighbourhoods, c: Tensor) -> Tensor:
     ``index_add`` over an edge list) of ``[x/L, 1/L, |x|^2/L]`` in that tier's dtype (float32
     near the origin, else float64), ``sum a (1 + c|x|^2) = A + c sum a|x|^2`` and the spread is
     ``sum a|x|^2 - A|xbar|^2``; otherwise (and in compiled graphs) the spread is summed edge
-    by edge in the input dtype.
+    by edge in the input dtype. ``steps`` computes the tiers' per-point and per-target steps
+    (:class:`MidpointSteps`; default their eager forms, the same values).
     """
-    s = c.sqrt()
-    r = s * torch.linalg.vector_norm(x, dim=-1, keepdim=True)
     # compiled graphs take the exact path (no host-side choice; equal to rounding)
     work = None
     if V.eager():
-        work = midpoint_work_dtype(x.dtype, float(r.detach().max()) if r.numel() else 0.0)
-    if work is not None:
-        xw, cw, rw = x.to(work), c.to(work), r.to(work)
-        ww = None if nb.w is None else nb.w.to(work)
-        invL = 1.0 / ((1.0 - rw) * (1.0 + rw))
-        per_point = torch.cat([invL * xw, invL, invL * (rw * rw) / cw], -1)
-        sums = nb.sum(per_point, ww)  # (..., N, D + 2)
-        D = x.shape[-1]
-        # split, not slices: its backward is one cat, where each slice's would zero-fill a
-        # full (..., N, D + 2) gradient
-        S, A, S2 = sums.split([D, 1, 1], dim=-1)
-        floor = 1e-300 if work == torch.float64 else torch.finfo(work).tiny
-        spread = (S2 - (S * S).sum(dim=-1, keepdim=True) / A.clamp_min(floor)).clamp_min(0.0)
-        Dsum = A + cw * S2  # sum a (1 + c|x|^2): non-negative terms, no cancellation
-        m = _midpoint_from_sums(S, A, Dsum, spread, nb.total_weight(ww, xw), cw).to(x.dtype)
-    else:
-        m = _midpoint_exact(x, r, nb, c)
-    eps = torch.finfo(x.dtype).eps
-    rm = (s * torch.linalg.vector_norm(m, dim=-1, keepdim=True)).clamp_min(_tiny(x.dtype))
-    return m * torch.where(rm > 1.0 - eps, (1.0 - eps) / rm, torch.ones_like(rm))
+        n = torch.linalg.vector_norm(x.detach(), dim=-1)
+        r_max = float(c.detach().sqrt() * n.max()) if n.numel() else 0.0
+        work = midpoint_work_dtype(x.dtype, r_max)
+    if work is None:
+        s = c.sqrt()
+        r = s * torch.linalg.vector_norm(x, dim=-1, keepdim=True)
+        return project_midpoint(_midpoint_exact(x, r, nb, c), c)
+    steps = steps or EAGER_STEPS
+    ww = None if nb.w is None else nb.w.to(work)
+    per_point = steps.points(x, c, work)
+    return steps.finish(nb.sum(per_point, ww), nb.total_weight(ww, per_point), c, x.dtype)
 
 
 def _midpoint_from_sums(

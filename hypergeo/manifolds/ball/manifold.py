@@ -155,8 +155,10 @@ class PoincareBall(HyperbolicManifold, GyrovectorSpace):
 
     def neighbourhood_midpoint(self, x: Tensor, nb: Neighbourhoods) -> Tensor:
         """The Einstein midpoint of every neighbourhood from per-point sums
-        (:func:`~hypergeo.manifolds.ball.kernels.midpoint_ball`)."""
-        return kernels.midpoint_ball(x, nb, self.curvature(x))
+        (:func:`~hypergeo.manifolds.ball.kernels.midpoint_ball`; its steps the fused
+        Functions of :func:`~hypergeo.manifolds.ball.fused.midpoint` for a curvature without
+        grad)."""
+        return fused.midpoint(x, nb, self.curvature(x))
 
     @float32_math
     def mlr_logits(self, x: Tensor, p: Tensor, a: Tensor) -> Tensor:
