@@ -134,3 +134,28 @@ def test_manifold_hook_takes_the_fused_steps_unless_c_needs_grad() -> None:
     assert torch.isfinite(gc).all() and gc.abs() > 0
     # the same midpoint (the learnable c is stored in float32: its rounding)
     torch.testing.assert_close(m, fixed, rtol=1e-6, atol=0)
+
+
+@pytest.mark.parametrize("dtype", [F32, F64])
+def test_projected_rows_equal_eager(dtype) -> None:
+    """Sums whose midpoint lands outside ``s|m| <= 1 - eps`` (rounding's case, here forced:
+    ``S`` scaled up) are projected as the eager form projects them, gradients included."""
+    c = torch.tensor(0.5, dtype=dtype)
+    g = torch.Generator().manual_seed(4)
+    sums = torch.rand(16, 6, generator=g, dtype=F64) + 0.5
+    sums[::2, :4] *= 40.0  # every other row projected
+    W = torch.rand(16, 1, generator=g, dtype=F64) + 0.5
+    out = torch.randn(16, 4, generator=g, dtype=F64).to(dtype)
+    res = []
+    for finish in (BF._MidpointFinish.apply, BK.midpoint_finish):
+        s, w = sums.clone().requires_grad_(), W.clone().requires_grad_()
+        m = finish(s, w, c, dtype)
+        res.append((m.detach(), *torch.autograd.grad(m, [s, w], out)))
+    (m1, gs1, gw1), (m2, gs2, gw2) = res
+    r = c.sqrt() * m1.double().norm(dim=-1)
+    assert ((r[::2] - 1).abs() <= 4 * torch.finfo(dtype).eps).all()  # projected rows
+    torch.testing.assert_close(m1, m2, rtol=0, atol=4 * torch.finfo(dtype).eps)
+    # both gradients at the scale of the larger (float32: the output's rounding reaches them)
+    tol = (1e-12 if dtype == F64 else 1e-5) * float(gs2.abs().max())
+    for a, b in ((gs1, gs2), (gw1, gw2)):
+        torch.testing.assert_close(a, b, rtol=0, atol=tol)

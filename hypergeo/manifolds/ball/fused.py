@@ -311,7 +311,12 @@ class _MidpointPoints(torch.autograd.Function):
         invL = 1.0 / (1.0 - cw * n2)
         ctx.save_for_backward(x, c, xw, invL)
         ctx.work = work
-        return torch.cat([invL * xw, invL, invL * n2], -1)
+        D = x.shape[-1]
+        out = xw.new_empty(*x.shape[:-1], D + 2)  # written in place: no cat
+        torch.mul(invL, xw, out=out[..., :D])
+        out[..., D : D + 1] = invL
+        torch.mul(invL, n2, out=out[..., D + 1 :])
+        return out
 
     @staticmethod
     def backward(ctx: Any, G: Tensor) -> tuple[Tensor | None, None, None]:  # type: ignore[override]
@@ -348,15 +353,18 @@ class _MidpointFinish(torch.autograd.Function):
         Q_raw = W * W + 4 * cw * Ap * spread
         sq = torch.sqrt(Q_raw.clamp_min(tiny))
         den = A + cw * S2 + sq
-        m = (2 * S / den).to(dtype)
-        # the projection (kernels.project_midpoint), in the output dtype
+        m = (S * (2 / den)).to(dtype)
+        # the projection (kernels.project_midpoint), in the output dtype; the pass skipped
+        # where no row needs it (the usual case)
         eps = torch.finfo(dtype).eps
         rm = (c.sqrt() * torch.linalg.vector_norm(m, dim=-1, keepdim=True)).clamp_min(_tiny(dtype))
-        k = torch.where(rm > 1.0 - eps, (1.0 - eps) / rm, 1.0)
+        outside = rm > 1.0 - eps
+        k = torch.where(outside, (1.0 - eps) / rm, 1.0)
+        ctx.projects = bool(outside.any())
         Wt = W if isinstance(W, Tensor) else None
         ctx.save_for_backward(sums, Wt, c, m, k, rm, A, Af, Ap, SS, spread_raw, spread, Q_raw)
         ctx.more, ctx.W, ctx.dtype = (sq, den), W, dtype  # (intermediates: not saved inputs)
-        return m * k
+        return m * k if ctx.projects else m
 
     @staticmethod
     def backward(  # type: ignore[override]
@@ -383,20 +391,27 @@ class _MidpointFinish(torch.autograd.Function):
         cw = c.to(work)
         S = sums[..., :-2]
         # out = k m: where the projection acts, grad_m = k (g - <g, m> m / |m|^2)
-        m2 = (rm * rm / c).clamp_min(torch.finfo(ctx.dtype).tiny)
-        proj = torch.where(rm > 1.0 - eps, k * dot(g, m) / m2, 0.0)
-        gm = torch.addcmul(k * g, proj, m, value=-1.0).to(work)
+        gm = g
+        if ctx.projects:
+            m2 = (rm * rm / c).clamp_min(torch.finfo(ctx.dtype).tiny)
+            proj = torch.where(rm > 1.0 - eps, k * dot(g, m) / m2, 0.0)
+            gm = torch.addcmul(k * g, proj, m, value=-1.0)
+        gm = gm.to(work)
         g_den = -2 * dot(gm, S) / (den * den)
         gQ = torch.where(Q_raw >= tiny, g_den / (2 * sq), 0.0)
         g_spread = torch.where(spread_raw >= 0, gQ * (4 * cw) * Ap, 0.0)
         gA = g_den + torch.where(A.abs() < tiny, 0.0, gQ * (4 * cw) * spread)
         gA = gA + torch.where(A.ge(floor), g_spread * SS / (Af * Af), 0.0)
         gS2 = g_den * cw + g_spread
-        gS = torch.addcmul((2 / den) * gm, -2 * g_spread / Af, S)
+        D = S.shape[-1]
+        grad = torch.empty_like(sums)  # [gS, gA, gS2] written in place: no cat
+        torch.mul(gm, 2 / den, out=grad[..., :D]).addcmul_(-2 * g_spread / Af, S)
+        grad[..., D : D + 1] = gA
+        grad[..., D + 1 :] = gS2
         gW = None
         if ctx.needs_input_grad[1]:
             gW = (gQ * 2 * Wt).sum_to_size(Wt.shape)
-        return torch.cat([gS, gA, gS2], -1), gW, None, None
+        return grad, gW, None, None
 
 
 MIDPOINT = kernels.MidpointSteps(

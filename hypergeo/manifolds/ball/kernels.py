@@ -253,7 +253,7 @@ def _midpoint_from_sums(
     tiny = torch.finfo(S.dtype).tiny
     A = torch.where(A.abs() < tiny, torch.full_like(A, tiny), A)
     Q = (W * W + 4 * c * A * spread).clamp_min(tiny)
-    return 2 * S / (Dsum + torch.sqrt(Q))
+    return S * (2 / (Dsum + torch.sqrt(Q)))
 
 
 def _midpoint_exact(x: Tensor, r: Tensor, nb: Neighbourhoods, c: Tensor) -> Tensor:
