@@ -16,7 +16,7 @@ float64 radius. Here:
   docstrings: ``(F + 3) delta + 4 u`` in units of the largest point's norm (ulps of the output
   for a cluster), ``delta = (k + D + 6) u`` the worst-case relative rounding of a float32
   neighbourhood sum of ``k`` terms and its per-point values, plus, on the ball, the per-point
-  weights ``1 / L`` (rounded like ``r``, amplified by ``2 r^2 / L``);
+  weights ``1 / L`` (the rounding of ``c|x|^2``, amplified by ``r^2 / L``);
 - the documented accuracy: tight clusters and identical points at the threshold within the
   16 ulps docs/numerics.md promises for tight-cluster midpoints.
 """
@@ -117,7 +117,8 @@ def _bound(model: str, x: torch.Tensor, c: float, k: int, wide: bool) -> tuple[f
     if model == "ball":
         r = float(s * x.double().norm(dim=-1).max())
         F = 0.0 if wide else 8 * r * r / (1 - r**4)
-        # the weights a = w / L are rounded like r (~(D / 2 + 3) u), amplified by 2 r^2 / L
+        # the weights a = w / L carry the rounding of c|x|^2 (a sum of D squares, ~(D + 1) u,
+        # amplified by r^2 / L), within (D / 2 + 3) u amplified by 2 r^2 / L
         weights = 2 * (1 + 2 * r * r / (1 - r * r)) * (D / 2 + 3) * U
         return (F + 3) * delta + weights + 4 * U, max(
             float(x.double().norm(dim=-1).max()), 1e-30 / s
