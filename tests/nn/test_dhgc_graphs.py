@@ -63,10 +63,17 @@ def test_ragged_batch_equals_per_cloud_loop(manifold) -> None:
 @settings(max_examples=20, deadline=None)
 @given(sizes=st.lists(st.integers(1, 15), min_size=1, max_size=4), k=st.integers(1, 8))
 def test_fuzz_ragged_sizes_including_smaller_than_k(sizes: list[int], k: int) -> None:
+    """In float64 (the layouts' equality is structural: float32 outputs near the boundary
+    differ by rounding amplified beyond a fixed 1e-6), the layer seeded per example (the
+    same example, the same weights)."""
     ball = hypergeo.PoincareBall(c=0.7)
     x, batch = _clouds(ball, sizes, seed=sum(sizes) + k)
-    layer = _layer(ball, k=k)
-    torch.testing.assert_close(layer(x, batch=batch), _loop(layer, x, batch), rtol=1e-6, atol=1e-6)
+    torch.manual_seed(sum(sizes) + k)
+    layer = _layer(ball, k=k).double()
+    x = x.double()
+    torch.testing.assert_close(
+        layer(x, batch=batch), _loop(layer, x, batch), rtol=1e-10, atol=1e-10
+    )
 
 
 @pytest.mark.parametrize("n", [1, 3, 4])
