@@ -32,6 +32,7 @@ MACHINE_SENSITIVE = (
     "graph/test_knn_graph.py",
     "graph/test_knn_lorentz.py",
     "graph/test_select.py",
+    "manifolds/test_fused_centroid.py",
     "manifolds/test_fused_chains.py",
     "manifolds/test_lorentz_edge.py",
     "manifolds/test_lorentz_far.py",

@@ -92,13 +92,6 @@ def _clamp_factor(xs: Tensor, lim: Tensor) -> tuple[Tensor, Tensor]:
     return n, lim / n.clamp_min(lim)
 
 
-def _clamp_backward(g: Tensor, xs: Tensor, n: Tensor, f: Tensor, lim: Tensor) -> Tensor:
-    """The gradient through ``x_s f``: ``f g``, minus ``f <g, x_s> x_s / |x_s|^2`` where the
-    clamp acts (the radial part is then constant)."""
-    k = torch.where(n > lim, -f * _dot(g, xs) / n / n, 0.0)
-    return torch.addcmul(f * g, k, xs)
-
-
 class _Transport(torch.autograd.Function):
     """The bias step of :func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport` as one
     Function, with the bias's projection and the output's time coordinate folded in:
@@ -172,7 +165,7 @@ class _Transport(torch.autograd.Function):
             return eager_vjp(_transport_eager, (u, bias, ctx.c), ctx.needs_input_grad, g)
         # the output: x0 = hypot(R, |y_s| f) (constant where clamped), spatial y_s f
         g0, gs = g[..., :1], g[..., 1:]
-        gy = _clamp_backward(gs, ys, ny, fy, lim)
+        gy = L._clamp_backward(gs, ys, ny, fy, lim)
         gy = torch.addcmul(gy, torch.where(ny > lim, 0.0, g0 / x0), ys)
         bs = bias[1:] * fb
         gu = _dot(gy, u)
@@ -182,7 +175,7 @@ class _Transport(torch.autograd.Function):
             grad_u = torch.addcmul(torch.addcmul(alpha * gy, alpha_n * (gu / un), u), Rq, bs)
         if ctx.needs_input_grad[1]:
             gbs = gy.sum(0) + Rq.squeeze(-1) @ u + bs * (2.0 * (alpha_b2 * gu).sum())
-            gbs = _clamp_backward(gbs, bias[1:], nb, fb, lim)
+            gbs = L._clamp_backward(gbs, bias[1:], nb, fb, lim)
             grad_b = torch.cat([torch.zeros_like(gbs[:1]), gbs])
         return grad_u, grad_b, None
 

@@ -15,8 +15,10 @@ import torch
 from torch import Tensor
 
 from .. import validation as V
+from ..ball.fused import fusable
 from ..numerics import FLOAT32_GAIN
 from ..precision import float32_math
+from . import centroid_fused as CF
 from . import math as L
 
 if TYPE_CHECKING:
@@ -86,30 +88,27 @@ def centroid_lorentz(x: Tensor, nb: Neighbourhoods, c: Tensor) -> Tensor:
     graphs) ``M`` is summed edge by edge from the cancellation-free half-chords
     (``lorentz._pair``).
     """
-    s = c.sqrt()
     xs = x[..., 1:]
-    D = xs.shape[-1]
     work = None
+    fused = fusable(c, x)
     # compiled graphs take the exact path (no host-side choice; equal to rounding)
     if V.eager():
-        n64 = torch.linalg.vector_norm(xs, dim=-1, keepdim=True, dtype=torch.float64)
-        C64 = L._cosh_r(n64, s.to(torch.float64))
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not fused):
+            C64 = CF.cosh64(xs, c)  # the fused Function's backward needs no graph of it
         work = centroid_work_dtype(x.dtype, float(C64.detach().max()) if C64.numel() else 1.0)
     if work is not None:
-        xw, sw = xs.to(work), s.to(work)
-        C = C64.to(work)
-        tiny = torch.finfo(work).tiny
+        if fused:
+            values = CF.CentroidValues.apply(x, C64, c, work)
+        else:
+            values = CF.values_eager(x, c, work, C64)
         ww = None if nb.w is None else nb.w.to(work)
-        sums = nb.sum(torch.cat([xw, C], dim=-1), ww)  # (..., N, D + 1)
+        sums = nb.sum(values, ww)  # (..., N, D + 1)
         W = nb.total_weight(ww, sums)
         if not isinstance(W, Tensor):
             W = torch.full_like(sums[..., :1], W)
-        W = torch.where(W.abs() < tiny, torch.full_like(W, tiny), W)
-        xbar = sums[..., :D] / W
-        Cp = L._cosh_r(torch.linalg.vector_norm(xbar, dim=-1, keepdim=True), sw)
-        M = (0.5 * Cp * (sums[..., D:] / W - Cp)).clamp_min(0.0)
-        mu_s = xbar / torch.sqrt(1.0 + 4.0 * M + 4.0 * (M / Cp) ** 2)
-        return L._with_time(mu_s.to(x.dtype), c.rsqrt())
+        if fused:
+            return CF.CentroidPoint.apply(sums, W, c, x.dtype)
+        return CF.point_eager(sums, W, c, x.dtype)
     return _centroid_exact(xs, nb, c)
 
 

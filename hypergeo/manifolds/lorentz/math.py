@@ -165,6 +165,15 @@ def _with_time(xs: Tensor, R: Tensor) -> Tensor:
     return torch.cat([torch.hypot(R.expand_as(n), n * scale), xs], dim=-1)
 
 
+def _clamp_backward(g: Tensor, xs: Tensor, n: Tensor, f: Tensor, lim: Tensor) -> Tensor:
+    """The gradient through :func:`_with_time`'s clamp ``x_s f``, ``f = lim / max(|x_s|, lim)``
+    (``n = |x_s|``): ``f g``, minus ``f <g, x_s> x_s / |x_s|^2`` where the clamp acts (the
+    radial part is then constant)."""
+    gx = torch.linalg.vecdot(g, xs).unsqueeze(-1)
+    k = torch.where(n > lim, -f * gx / n / n, 0.0)
+    return torch.addcmul(f * g, k, xs)
+
+
 def _step_radius(dtype: torch.dtype) -> float:
     """``sinh(s r)`` at the optimisers' largest radius: ``1 / (4 eps)`` of ``dtype``.
 
