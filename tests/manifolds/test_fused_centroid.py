@@ -175,3 +175,33 @@ def test_float32_within_rounding_of_float64(layout, C_max) -> None:
     for a, b, ref in zip(g1, g2, g64, strict=True):
         _close(a, b, 16 * eps * max(1.0, 2 * C_max**2))
         _close(a.double(), ref, 4 * bound)
+
+
+def test_the_output_clamp_equals_eager() -> None:
+    """Centroids beyond the output dtype's representable range (float32 output of float64
+    sums, ``|xbar| = 1e17 > 3.6e16``; a cluster at one point: ``M = 0``) are clamped to it
+    (``_with_time``); the Function's backward through the clamp equals autograd's."""
+    g = torch.Generator().manual_seed(5)
+    d = torch.randn(4, 5, generator=g, dtype=F64)
+    Sx = d / d.norm(dim=-1, keepdim=True) * torch.tensor([[1e17], [2e17], [1e16], [1.0]])
+    c = torch.tensor(C, dtype=F64)
+    Cp = torch.sqrt(1 + (c.sqrt() * Sx.norm(dim=-1, keepdim=True)) ** 2)  # the kernel's C_p
+    sums, W = torch.cat([Sx, Cp], -1), torch.ones(4, 1, dtype=F64)
+    gout = torch.randn(4, 6, generator=g, dtype=F32)
+    out, grads = [], []
+    for f in (CF.CentroidPoint.apply, CF.point_eager):
+        s_, W_ = sums.clone().requires_grad_(), W.clone().requires_grad_()
+        y = f(s_, W_, c.to(F32), F32)
+        out.append(y.detach())
+        grads.append(torch.autograd.grad(y, (s_, W_), gout))
+    spatial = out[0][:, 1:].double().norm(dim=-1)
+    assert bool((spatial[:2] < 3.7e16).all()) and bool((spatial[2:] < 3.6e16).all())
+    _close(out[0], out[1], 4 * torch.finfo(F32).eps)
+    (gs1, gW1), (gs2, gW2) = grads
+    eps = torch.finfo(F32).eps
+    for row in range(4):  # each row at its own scale
+        _close(gs1[row], gs2[row], 16 * eps)
+    # grad W = -<grad xbar, xbar> / W: where the clamp acts, the float32 rounding of the
+    # tangential grad mu, |g| |xbar| eps (its exact value is 0)
+    scale = Sx.norm(dim=-1, keepdim=True) * gout.double().norm(dim=-1, keepdim=True)
+    assert bool(((gW1 - gW2).abs() <= 16 * eps * scale).all())

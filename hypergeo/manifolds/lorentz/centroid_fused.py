@@ -12,12 +12,13 @@ that stays eager (its backward is a sparse product):
   |xbar|^2)``, ``M = max(0, C_p (S_C / W' - C_p) / 2)``, ``q = 1 + 4 M + 4 (M / C_p)^2``,
   ``mu_s = xbar / sqrt(q)`` cast to the output dtype, then
   :func:`hypergeo.lorentz.project`'s clamp and the time coordinate (``_with_time``).
-  Backward (work dtype, after the output dtype's time / clamp step): with ``gamma = g_mu /
-  sqrt(q)``, ``t = <g_mu, mu_s>``, ``g_q = -t / (2 q)``, ``g_M = g_q (4 + 8 M / C_p^2)``
-  (``0`` where ``C_p (S_C / W' - C_p) < 0``, as ``clamp_min``'s backward),
-  ``g_Cp = -8 g_q M^2 / C_p^3 + g_M (S_C / W' - 2 C_p) / 2``, ``k = c g_Cp / C_p``:
-  ``grad S_x = (gamma + k xbar) / W'``, ``grad S_C = g_M C_p / (2 W')``, ``grad W = -(t +
-  k |xbar|^2 + g_M C_p S_C / (2 W')) / W'`` (``0`` where ``W`` was replaced by ``tiny``).
+  Backward (work dtype, after the output dtype's time / clamp step): where ``M`` is not
+  clamped, ``q = A^2 - c |xbar|^2`` (``A = S_C / W'``; the identity ``1 + 4 M + 4 (M /
+  C_p)^2 = 1 + A^2 - C_p^2``), so with ``t = <g_mu, mu_s>`` and ``t_q = t / q`` (``0``
+  where ``M`` is clamped, as ``clamp_min``'s backward): ``grad S_x = (g_mu / sqrt(q) + c t_q
+  xbar) / W'``, ``grad S_C = -t_q A / W'``; ``mu_s`` is homogeneous of degree 0 in ``(S,
+  W)`` there, so ``grad W = 0``, and ``-t / W'`` where ``M`` is clamped (``q = 1``, ``mu_s =
+  xbar``; ``0`` where ``W`` was replaced by ``tiny``).
 
 The forwards are :func:`~hypergeo.manifolds.lorentz.kernels.centroid_lorentz`'s arithmetic
 (the same values); the backwards equal autograd through it to rounding, each step in the
@@ -115,7 +116,8 @@ class CentroidPoint(torch.autograd.Function):
         Wc = _weight(W)
         xbar = sums[..., :D] / Wc
         n = torch.linalg.vector_norm(xbar, dim=-1, keepdim=True)
-        Cp = L._cosh_r(n, c.sqrt().to(W.dtype))
+        sw = c.sqrt().to(W.dtype)
+        Cp = L._cosh_r(n, sw)
         A = sums[..., D:] / Wc
         M_raw = 0.5 * Cp * (A - Cp)
         M = M_raw.clamp_min(0.0)
@@ -129,7 +131,7 @@ class CentroidPoint(torch.autograd.Function):
         lim = L._limit(R, dtype)
         f = lim / nm.clamp_min(lim)
         x0 = torch.hypot(R.expand_as(nm), nm * f)
-        saved = (sums, W, Wc, xbar, n, Cp, A, M_raw, M, q, rq, mu_w, mu, nm, f, x0, lim)
+        saved = (sums, W, Wc, xbar, sw, A, M_raw, q, rq, mu_w, mu, nm, f, x0, lim)
         ctx.save_for_backward(*saved)
         ctx.c, ctx.dtype = c, dtype
         return torch.cat([x0, mu * f], dim=-1)
@@ -140,29 +142,28 @@ class CentroidPoint(torch.autograd.Function):
     ) -> tuple[Tensor | None, Tensor | None, None, None]:
         if g is None:
             return None, None, None, None
-        saved = ctx.saved_tensors
-        sums, W, Wc, xbar, n, Cp, A, M_raw, M, q, rq, mu_w, mu, nm, f, x0, lim = saved
+        sums, W, Wc, xbar, sw, A, M_raw, q, rq, mu_w, mu, nm, f, x0, lim = ctx.saved_tensors
         needs = ctx.needs_input_grad[:2]
         if torch.is_grad_enabled():  # a differentiable backward: through the eager form
             eager = functools.partial(point_eager, c=ctx.c, dtype=ctx.dtype)
             return (*eager_vjp(eager, (sums, W), needs, g), None, None)
-        # the output dtype's step: x0 = hypot(R, |mu| f) (constant where clamped), mu f
+        # the output dtype's step: x0 = hypot(R, |mu| f), spatial mu f; where the clamp acts
+        # (|mu| > lim) the radial part is constant: grad mu = f g_s - f <g_s, mu> mu / |mu|^2
         g0, gs = g[..., :1], g[..., 1:]
-        gmu = L._clamp_backward(gs, mu, nm, f, lim)
-        gmu = torch.addcmul(gmu, torch.where(nm > lim, 0.0, g0 / x0), mu).to(xbar.dtype)
-        # the work dtype's: mu_w = xbar / sqrt(q)
+        clamped = nm > lim
+        beta = torch.where(clamped, dot(gs, mu) * (-f / (nm * nm)), g0 / x0)
+        gmu = torch.addcmul(f * gs, beta, mu).to(xbar.dtype)
+        # the work dtype's: mu_w = xbar / sqrt(q), q = A^2 - c |xbar|^2 where M is not clamped
+        # (else q = 1): t = <g_mu, mu_w>, g_q = -t / (2 q), tq = -2 g_q
         t = dot(gmu, mu_w)
-        g_q = -0.5 * t / q
-        g_M = torch.where(M_raw >= 0.0, g_q * (4.0 + 8.0 * M / (Cp * Cp)), 0.0)
-        g_Cp = -8.0 * g_q * M * M / (Cp * Cp * Cp) + 0.5 * g_M * (A - 2.0 * Cp)
-        s = ctx.c.sqrt().to(xbar.dtype)
-        k = (s * s) * g_Cp / Cp
-        g_A = 0.5 * g_M * Cp
+        free = M_raw >= 0.0
+        tq = torch.where(free, t / q, 0.0)
+        iW = Wc.reciprocal()
         grad_sums = grad_W = None
-        if needs[0]:
-            g_x = torch.addcmul(gmu / (rq * Wc), k / Wc, xbar)
-            grad_sums = torch.cat([g_x, g_A / Wc], dim=-1)
-        if needs[1]:
-            grad_W = -(t + k * n * n + g_A * A) / Wc
-            grad_W = torch.where(W.abs() < torch.finfo(W.dtype).tiny, 0.0, grad_W)
+        if needs[0]:  # grad xbar = g_mu / sqrt(q) + c tq xbar, grad A = -tq A
+            g_x = torch.addcmul(gmu * (iW / rq), tq * ((sw * sw) * iW), xbar)
+            grad_sums = torch.cat([g_x, tq * (A * -iW)], dim=-1)
+        if needs[1]:  # -(<grad xbar, xbar> + grad A A) / W: 0 where not clamped (degree 0)
+            kept = free | (W.abs() < torch.finfo(W.dtype).tiny)
+            grad_W = torch.where(kept, 0.0, -t * iW)
         return grad_sums, grad_W, None, None

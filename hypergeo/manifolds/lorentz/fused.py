@@ -15,7 +15,8 @@ an absolute ``eps |g|``, rounding); for ``y_s = alpha(|u|, <u, b_s>, |b_s|^2) u 
 ``alpha g + (alpha' / |u|) <g, u> u + alpha_q <g, u> b_s``. The forwards are the eager
 kernels' arithmetic (the same values); the backwards equal autograd through them to rounding.
 They run where the curvature needs no gradient (:func:`~hypergeo.manifolds.ball.fused.
-fusable`); elsewhere the eager kernels run.
+fusable`); elsewhere the eager kernels run. The centroid's per-point and per-target steps
+are in :mod:`~hypergeo.manifolds.lorentz.centroid_fused`.
 """
 
 from __future__ import annotations

@@ -86,7 +86,10 @@ def centroid_lorentz(x: Tensor, nb: Neighbourhoods, c: Tensor) -> Tensor:
     the origin, else float64) and ``M = C_p (sum w C / W - C_p) / 2`` (the identity
     ``sum w m^2 = (C_p sum w C - W - c W |xbar_s|^2) / 2``); otherwise (and in compiled
     graphs) ``M`` is summed edge by edge from the cancellation-free half-chords
-    (``lorentz._pair``).
+    (``lorentz._pair``). On the one-product path, where the curvature needs no gradient, the
+    steps before and after the sum are the Functions of
+    :mod:`~hypergeo.manifolds.lorentz.centroid_fused` (``CentroidValues``, ``CentroidPoint``:
+    closed-form backwards, the same values).
     """
     xs = x[..., 1:]
     work = None
