@@ -55,6 +55,10 @@ LAYOUTS = {
     "dense": lambda w: _dense(30, 20, 5, w),
     "edges": lambda w: _edges(30, 20, 90, w),
 }
+SMALL = {  # for the numerical (grad)gradchecks
+    "dense": lambda: _dense(12, 8, 4, True),
+    "edges": lambda: _edges(12, 8, 30, True),
+}
 
 
 def _run(x, make, w, c, g_seed=3):
@@ -137,8 +141,8 @@ def test_the_per_target_step_has_eager_zeros_at_its_clamps() -> None:
 
 @pytest.mark.parametrize("layout", sorted(LAYOUTS))
 def test_gradcheck(layout) -> None:
-    make, w = LAYOUTS[layout](True)
-    x = _points(30, 3, 2.0).requires_grad_()
+    make, w = SMALL[layout]()
+    x = _points(12, 3, 2.0).requires_grad_()
     w = w.clone().requires_grad_()
     c = torch.tensor(C, dtype=F64)
     assert torch.autograd.gradcheck(lambda x, w: LK.centroid_lorentz(x, make(w), c), (x, w))
@@ -146,8 +150,8 @@ def test_gradcheck(layout) -> None:
 
 @pytest.mark.parametrize("layout", sorted(LAYOUTS))
 def test_gradgradcheck_through_the_eager_forms(layout) -> None:
-    make, w = LAYOUTS[layout](True)
-    x = _points(30, 3, 2.0).requires_grad_()
+    make, w = SMALL[layout]()
+    x = _points(12, 3, 2.0).requires_grad_()
     w = w.clone().requires_grad_()
     c = torch.tensor(C, dtype=F64)
     assert torch.autograd.gradgradcheck(lambda x, w: LK.centroid_lorentz(x, make(w), c), (x, w))
