@@ -93,7 +93,11 @@ def centroid_lorentz(x: Tensor, nb: Neighbourhoods, c: Tensor) -> Tensor:
     """
     xs = x[..., 1:]
     work = None
-    fused = fusable(c, x)
+    # the Functions where a graph is recorded (without one, the same ops run eagerly)
+    graph = torch.is_grad_enabled() and (
+        x.requires_grad or (nb.w is not None and nb.w.requires_grad)
+    )
+    fused = graph and fusable(c, x)
     # compiled graphs take the exact path (no host-side choice; equal to rounding)
     if V.eager():
         with torch.set_grad_enabled(torch.is_grad_enabled() and not fused):
