@@ -11,6 +11,7 @@ from torch import Tensor
 from torch.optim.adam import adam as _torch_adam
 
 from ..manifolds import validation as V
+from ..manifolds.moments import adam_denominator
 from ._common import (
     SMALL_NUMEL,
     RiemannianOptimizer,
@@ -303,12 +304,9 @@ class RiemannianAdam(RiemannianOptimizer):
         bias_correction1 = 1 - beta1**step
         bias_correction2 = 1 - beta2**step
         exp_avg.mul_(beta1).add_(rgrad, alpha=1 - beta1)
-        exp_avg_sq.mul_(beta2).add_(sq, alpha=1 - beta2)
-        second = exp_avg_sq
-        if max_sq is not None:
-            torch.maximum(max_sq, exp_avg_sq, out=max_sq)
-            second = max_sq
-        denom = second.div(bias_correction2).sqrt_().add_(eps)
+        denom = adam_denominator(
+            exp_avg_sq, max_sq, sq, beta2=beta2, eps=eps, bias_correction2=bias_correction2
+        )
         direction = exp_avg.div(bias_correction1) / denom
         new_x, new_m = ops.move(x, -lr * direction, exp_avg, group["update"])
         assert new_m is not None

@@ -48,6 +48,7 @@ from torch import Tensor
 
 from .. import validation as V
 from ..curvature import curvature_floor
+from ..moments import adam_denominator
 from . import math as L
 
 __all__ = ["adam_rows", "sgd_rows"]
@@ -262,12 +263,7 @@ def adam_rows(
     assert sq is not None
     ms = m[:, 1:]
     ms.mul_(beta1).add_(r, alpha=1.0 - beta1)
-    v.mul_(beta2).add_(sq, alpha=1.0 - beta2)
-    second = v
-    if vmax is not None:
-        torch.maximum(vmax, v, out=vmax)
-        second = vmax
-    denom = second.div(bias_correction2).sqrt_().add_(eps)
+    denom = adam_denominator(v, vmax, sq, beta2=beta2, eps=eps, bias_correction2=bias_correction2)
     k = denom.reciprocal().mul_(-lr / bias_correction1)  # u = k m
 
     def generic_u(idx: Tensor) -> Tensor:  # the generic path's rounding of u
