@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterator
 import torch
 from torch import Tensor
 
+from ..moments import adam_denominator
 from . import math as P
 
 __all__ = ["adam_rows", "sgd_rows"]
@@ -152,22 +153,26 @@ def _step_rows(
         x.addcmul_(d, B)
         _apply_fallback(fallback, x, v, retraction)
         return
-    if Am1 is None:
-        cx, cd, cv = _transport_retraction(x, d, v, B, X, Q, M, L, Ly, c, buf, ones)
-    else:
-        cx, cd, cv = _transport_expmap(x, d, v, t, den, X, Q, M, L, Ly, c, buf, ones)
+    f = Ly.div(L)  # L_y / L_x, the transport's conformal factor (times v_scale)
     if v_scale != 1.0:
-        cx, cv = cx * v_scale, cv * v_scale
-        cd = None if cd is None else cd * v_scale
-    # y = x + (A - 1) x + B d into buf, then v (which needs the old x), then x
+        f.mul_(v_scale)
     if Am1 is None:
-        torch.addcmul(x, d, B, out=buf)
+        cx, cd, cv = _transport_retraction(x, d, v, B, X, Q, M, L, Ly, f, c, buf, ones)
     else:
-        torch.addcmul(x, x, Am1, out=buf).addcmul_(d, B)
-    v.mul_(cv).addcmul_(x, cx)
-    if cd is not None:
-        v.addcmul_(d, cd)
-    x.copy_(buf)
+        cx, cd, cv = _transport_expmap(x, d, v, t, den, X, Q, M, f, c, buf, ones)
+    # y = A x + B d in place, then P(v) = cx x + cd d + cv v from y: x = (y - B d) / A, so
+    # P(v) = cy y + (cd - cy B) d + cv v with cy = cx / A (an identity: no scratch copy of x;
+    # y's rounding enters P(v) times cx, a step-sized factor, so under an ulp of P(v))
+    if Am1 is None:
+        x.addcmul_(d, B)
+        cy = cx
+    else:
+        x.addcmul_(x, Am1).addcmul_(d, B)
+        cy = cx.div_(Am1 + 1.0)
+    if cd is None:  # v is d
+        v.mul_(cv.addcmul_(cy, B, value=-1.0)).addcmul_(x, cy)
+    else:
+        v.mul_(cv).addcmul_(x, cy).addcmul_(d, cd.addcmul_(cy, B, value=-1.0))
     _apply_fallback(fallback, x, v, retraction, v_scale)
 
 
@@ -180,13 +185,13 @@ def _transport_expmap(
     X: Tensor,
     Q: Tensor,
     M: Tensor,
-    L: Tensor,
-    Ly: Tensor,
+    f: Tensor,
     c: Tensor | float,
     buf: Tensor,
     ones: Tensor | None,
 ) -> tuple[Tensor, Tensor | None, Tensor]:
-    """``(cx, cd, cv)`` with ``P(v) = cx x + cd d + cv v`` for ``y = x (+) t d``.
+    """``(cx, cd, cv)`` with ``P(v) = cx x + cd d + cv v`` for ``y = x (+) t d``, each times
+    the caller's ``v_scale`` (folded into ``f = v_scale L_y / L_x``).
 
     ``gyr[x (+) w, -x] = gyr[x, w]`` (a gyrogroup identity), so with Ungar's closed form for
     ``gyr[x, w] v`` and ``w = t d`` everything is in Gram entries already at hand:
@@ -195,7 +200,6 @@ def _transport_expmap(
     ``B = -(t c<d, v> X + c<x, v>)``; for ``v = d``: ``A = t M (1 + t Q)``, ``B = -(t M X +
     Q)``. No cancellation: ``den >= 1/4`` on this path and ``A`` vanishes with the step.
     """
-    f = Ly / L
     h = torch.div(f, den).mul_(2.0)  # 2 f / den
     if v is d:
         tM = t * M
@@ -220,11 +224,13 @@ def _transport_retraction(
     M: Tensor,
     L: Tensor,
     Ly: Tensor,
+    f: Tensor,
     c: Tensor | float,
     buf: Tensor,
     ones: Tensor | None,
 ) -> tuple[Tensor, Tensor | None, Tensor]:
-    """``(cx, cd, cv)`` with ``P(v) = cx x + cd d + cv v`` for ``y = x + k d``.
+    """``(cx, cd, cv)`` with ``P(v) = cx x + cd d + cv v`` for ``y = x + k d``, each times
+    the caller's ``v_scale`` (folded into ``f = v_scale L_y / L_x``).
 
     ``P(v) = f gyr[y, -x] v`` by :func:`hypergeo.poincare.gyration`'s closed form written
     with ``z = y - x = k d`` (c-scaled Gram entries): ``gyr[y, -x] v = v + ag y + bg z``,
@@ -236,7 +242,6 @@ def _transport_retraction(
     YY = torch.rsub(Ly, 1.0)  # c|y|^2
     YZ = ZX + ZZ  # c<y, z>
     h = torch.addcmul(ZZ, Ly, L).reciprocal_()
-    f = Ly / L
     if v is d:
         ZV, YV = ZD, Q + ZD  # c<z, v>, c<y, v>
     else:
@@ -423,12 +428,16 @@ def _adam_chunk(
     else:
         m.mul_(beta1).addcmul_(g, L2, value=0.25 * sign * (1.0 - beta1))
         v_scale = 1.0
-    v.mul_(beta2).addcmul_(L2, G, value=0.25 * (1.0 - beta2))
-    second = v
-    if vmax is not None:
-        torch.maximum(vmax, v, out=vmax)
-        second = vmax
-    denom = second.mul(1.0 / bias_correction2).sqrt_().add_(eps)
+    denom = adam_denominator(
+        v,
+        vmax,
+        L2,
+        beta2=beta2,
+        eps=eps,
+        bias_correction2=bias_correction2,
+        sq_factor=G,
+        sq_scale=0.25,
+    )
     _step_rows(x, m, eta, denom.reciprocal_(), m, X, L, c, retraction, buf, ones, v_scale)
 
 
