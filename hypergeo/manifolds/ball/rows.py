@@ -54,12 +54,12 @@ _MAX_RETRACTION_STEP = 0.4
 _MIN_FOLDED_BETA1 = 1e-3
 #: ... as do rows that land beyond ``s|y| = 1 - 8 eps`` (``L_y < 16 eps``).
 _NEAR_ULPS = 8.0
-#: Bytes of one ``(rows, 1)`` column of a chunk (31 744 float32 rows). The per-row scalars
-#: are ~30 such columns alive at once; below glibc's default mmap threshold (128 KiB) they
-#: are recycled from the heap instead of being mapped (and page-faulted in) afresh for every
-#: op, which made the unchunked step of a (100000, 10) table ~3x slower than its arithmetic.
-#: 16-256 KiB measured on the reference machine: 8.0-10.1 ms per step, best at this size.
-_CHUNK_COLUMN_BYTES = 124 * 1024
+#: Bytes of one ``(rows, 1)`` column of a chunk (262 144 float32 rows: a (100000, 10) table
+#: is one chunk). Each chunk costs ~45 column ops; at the former 124 KiB (below glibc's 128
+#: KiB mmap threshold) that table took four chunks. Interleaved in one process on the 2-core
+#: dev box, loaded (load average ~4): 12.6 ms per step at 124 KiB, 11.5 ms at 1 MiB; minor
+#: page faults per step 0 at 124 KiB, 0-49 at 1 MiB.
+_CHUNK_COLUMN_BYTES = 1 << 20
 
 
 def _rowdot(a: Tensor, b: Tensor, buf: Tensor, ones: Tensor | None) -> Tensor:
@@ -131,7 +131,8 @@ def _step_rows(
         Lw = torch.rsub(tau2, 1.0).clamp_min_(eps)
         Z = torch.addcmul(X, t, torch.addcmul(Q, t, M, value=0.5), value=2.0)  # c|x + w|^2
         den = torch.addcmul(Z, L, Lw)  # L_x L_w + c|x + w|^2
-        a = L / den
+        rden = den.reciprocal()  # one division for a, f and the transport's h
+        a = L * rden
         Am1 = a * tau2  # alpha - 1 = L_x (1 - L_w) / den, exactly
         B = a * t
         Ly = a * Lw  # 1 - c|y|^2 without cancellation
@@ -153,16 +154,17 @@ def _step_rows(
         x.addcmul_(d, B)
         _apply_fallback(fallback, x, v, retraction)
         return
-    f = Ly.div(L)  # L_y / L_x, the transport's conformal factor (times v_scale)
+    # f = v_scale L_y / L_x, the transport's conformal factor (L_w / den on the exponential map)
+    f = Ly.div(L) if Am1 is None else Lw * rden
     if v_scale != 1.0:
         f.mul_(v_scale)
     if Am1 is None:
         cx, cd, cv = _transport_retraction(x, d, v, B, X, Q, M, L, Ly, f, c, buf, ones)
     else:
-        cx, cd, cv = _transport_expmap(x, d, v, t, den, X, Q, M, f, c, buf, ones)
+        cx, cd, cv = _transport_expmap(x, d, v, t, rden, X, Q, M, f, c, buf, ones)
     # y = A x + B d in place, then P(v) = cx x + cd d + cv v from y: x = (y - B d) / A, so
     # P(v) = cy y + (cd - cy B) d + cv v with cy = cx / A (an identity: no scratch copy of x;
-    # y's rounding enters P(v) times cx, a step-sized factor, so under an ulp of P(v))
+    # y's rounding enters P(v) times cx, a factor that vanishes with the step)
     if Am1 is None:
         x.addcmul_(d, B)
         cy = cx
@@ -181,7 +183,7 @@ def _transport_expmap(
     d: Tensor,
     v: Tensor,
     t: Tensor,
-    den: Tensor,
+    rden: Tensor,
     X: Tensor,
     Q: Tensor,
     M: Tensor,
@@ -198,9 +200,10 @@ def _transport_expmap(
     ``P(v) = f (v + 2 (A x + B t d) / den)``, ``f = L_y / L_x``, ``den = 1 + 2c<x, w> +
     c^2 |x|^2 |w|^2``, ``A = t c<d, v> (1 + 2 t Q) - t^2 M c<x, v>``,
     ``B = -(t c<d, v> X + c<x, v>)``; for ``v = d``: ``A = t M (1 + t Q)``, ``B = -(t M X +
-    Q)``. No cancellation: ``den >= 1/4`` on this path and ``A`` vanishes with the step.
+    Q)``; ``rden = 1 / den`` (the caller's ``L_x L_w + c|x + w|^2``, the same number). No
+    cancellation: ``den >= 1/4`` on this path and ``A`` vanishes with the step.
     """
-    h = torch.div(f, den).mul_(2.0)  # 2 f / den
+    h = torch.mul(f, rden).mul_(2.0)  # 2 f / den
     if v is d:
         tM = t * M
         A = torch.mul(t, Q).add_(1.0).mul_(tM)
