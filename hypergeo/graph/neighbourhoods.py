@@ -11,7 +11,6 @@ backward builds the per-edge tensor); elsewhere gather + sum / ``index_add``.
 from __future__ import annotations
 
 import math
-import warnings
 
 import torch
 from torch import Tensor
@@ -20,20 +19,31 @@ from ..manifolds import validation as V
 from ..manifolds.precision import float32_math
 from .batch import edge_index_to_neighbours
 from .gather import knn_gather
+from .sparse_sum import CSRSum
 
 __all__ = ["DenseNeighbourhoods", "EdgeList", "neighbour_sum"]
 
 
 @float32_math
-def neighbour_sum(values: Tensor, idx: Tensor, weights: Tensor | None) -> Tensor:
+def neighbour_sum(
+    values: Tensor,
+    idx: Tensor,
+    weights: Tensor | None,
+    *,
+    cache: dict[tuple[object, ...], CSRSum] | None = None,
+) -> Tensor:
     r"""``out[..., i, :] = sum_j w_ij values[..., idx[..., i, j], :]`` as one sparse product.
 
     ``values: (..., M, F)``, ``idx: (..., N, k)`` (batch axes broadcast), ``weights``
     broadcastable to ``idx`` or ``None`` ``-> (..., N, F)``. The neighbourhood matrix is a
-    CSR matrix with ``k`` entries per row, so neither the forward nor the backward
-    materialises the ``(..., N, k, F)`` neighbour tensor (2-3x faster than gather + sum on
-    CPU). Differentiable in ``values``. Other devices, half precision and weights that
-    require grad use gather + sum.
+    block-diagonal CSR matrix ``(nb N, nb M)`` with ``k`` entries per row (``nb`` the batch
+    size), so neither the forward nor the backward materialises the ``(..., N, k, F)``
+    neighbour tensor (2-3x faster than gather + sum on CPU); the backward is one product with
+    the transposed pattern (:class:`~hypergeo.graph.sparse_sum.CSRSum`), kept in ``cache``
+    (a dict owned by the caller, e.g. a :class:`DenseNeighbourhoods`) when one is given, so
+    neighbour lists reused across calls sort their entries once. Differentiable in
+    ``values`` (to any order). Other devices, half precision, weights that require grad and
+    compiled graphs use gather + sum.
     """
     M, F = values.shape[-2:]
     N, k = idx.shape[-2:]
@@ -53,33 +63,44 @@ def neighbour_sum(values: Tensor, idx: Tensor, weights: Tensor | None) -> Tensor
         return g.sum(dim=-2) if weights is None else (weights.unsqueeze(-1) * g).sum(dim=-2)
     batch = torch.broadcast_shapes(values.shape[:-2], idx.shape[:-2])
     nb = math.prod(batch)
+    key = (batch, M, idx.device)
+    op = None if cache is None else cache.get(key)
+    if op is None:
+        op = _dense_matrix(idx, batch, M)
+        if cache is not None:
+            cache[key] = op
+    vals = None if weights is None else weights.to(values.dtype).expand(*batch, N, k).reshape(-1)
+    out = op(values.expand(*batch, M, F).reshape(nb * M, F), vals)
+    return out.view(*batch, N, F)
+
+
+def _dense_matrix(idx: Tensor, batch: tuple[int, ...], M: int) -> CSRSum:
+    """The block-diagonal neighbourhood matrix ``(nb N, nb M)`` of ``idx (..., N, k)``
+    broadcast to ``batch``, entries in row-major ``(nb, N, k)`` order (grouped by row)."""
+    N, k = idx.shape[-2:]
+    nb = math.prod(batch)
     idx_b = idx.to(torch.int64).expand(*batch, N, k).reshape(nb, N * k)
     cols = (idx_b + torch.arange(nb, device=idx.device).unsqueeze(1) * M).reshape(-1)
     crow = torch.arange(0, nb * N * k + 1, k, device=idx.device)
-    if weights is None:
-        vals = torch.ones(nb * N * k, dtype=values.dtype, device=values.device)
-    else:
-        vals = weights.to(values.dtype).expand(*batch, N, k).reshape(-1)
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*[Ss]parse CSR.*", category=UserWarning)
-        # indices validated above; rows may hold unsorted or repeated columns (summed), which
-        # the CPU kernel accepts, hence the CPU-only path
-        A = torch.sparse_csr_tensor(crow, cols, vals, (nb * N, nb * M), check_invariants=False)
-        out = A @ values.expand(*batch, M, F).reshape(nb * M, F)
-    return out.view(*batch, N, F)
+    # indices validated by the caller; rows may hold unsorted or repeated columns (summed),
+    # which the CPU kernel accepts, hence the CPU-only path
+    return CSRSum(None, cols, (nb * N, nb * M), csr=(None, crow, cols))
 
 
 class DenseNeighbourhoods:
     """Dense neighbour lists ``idx: (..., N, k)`` (optionally weighted ``(..., N, k)``): the
     sums, gathers and reductions the midpoint kernel needs, so one kernel serves both
-    graph layouts (see :class:`EdgeList`)."""
+    graph layouts (see :class:`EdgeList`). The sparse matrices of its sums (with their
+    transposes, built at the first backward) are kept with it, per batch shape and point
+    count, and shared by :meth:`reweighted` copies."""
 
     def __init__(self, idx: Tensor, weights: Tensor | None) -> None:
         self.idx, self.w = idx, weights
+        self._ops: dict[tuple[object, ...], CSRSum] = {}
 
     def sum(self, values: Tensor, w: Tensor | None) -> Tensor:
         """``out_i = sum_{j in N(i)} w_ij values_j``: ``(..., M, F) -> (..., N, F)``."""
-        return neighbour_sum(values, self.idx, w)
+        return neighbour_sum(values, self.idx, w, cache=self._ops)
 
     def gather(self, values: Tensor) -> Tensor:
         """Per-edge source values ``(..., M, F) -> (..., N, k, F)``."""
@@ -111,17 +132,23 @@ class DenseNeighbourhoods:
 
     def reweighted(self, w: Tensor | None) -> DenseNeighbourhoods:
         """The same neighbourhoods with the weights ``w`` (``(..., N, k)`` or ``None``)."""
-        return DenseNeighbourhoods(self.idx, w)
+        out = DenseNeighbourhoods(self.idx, w)
+        out._ops = self._ops
+        return out
 
 
 class EdgeList:
     """A PyG edge list ``src -> dst`` (``(E,)`` int64 each) into ``num_targets`` points, with
     optional weights ``(E,)`` or ``(..., E)``: the :class:`Neighbourhoods` interface in
-    ``O(E)`` memory (``index_add`` over the edges, no padding to the largest degree)."""
+    ``O(E)`` memory (``index_add`` over the edges, no padding to the largest degree). The
+    CSR order and the sparse matrices of its sums (with their transposes, built at the first
+    backward) are kept with it and shared by :meth:`reweighted` copies, so a graph reused
+    across steps sorts its edges once for the forward and once for the backward."""
 
     def __init__(self, src: Tensor, dst: Tensor, num_targets: int, weights: Tensor | None) -> None:
         self.src, self.dst, self.n, self.w = src, dst, num_targets, weights
         self._csr: tuple[Tensor, Tensor, Tensor] | None = None
+        self._ops: dict[int, CSRSum] = {}
 
     def csr(self) -> tuple[Tensor, Tensor, Tensor]:
         """``(order, counts, crow)``: the edges sorted by target (stable), the in-degrees and
@@ -144,13 +171,14 @@ class EdgeList:
     @float32_math
     def sum(self, values: Tensor, w: Tensor | None) -> Tensor:
         """``out_i = sum_{(j -> i)} w_e values_j``: one CSR product on the CPU (rows = targets,
-        so the ``(E, F)`` per-edge tensor is never built, forward or backward), else gather +
-        ``index_add``."""
+        so the ``(E, F)`` per-edge tensor is never built, forward or backward; the backward is
+        one product with the transposed matrix, kept with the edge list), else gather +
+        ``index_add`` (also for weights that require grad or have leading axes)."""
         if (
             V.eager()
             and values.device.type == "cpu"
             and values.dtype in (torch.float32, torch.float64)
-            and not (w is not None and w.requires_grad)
+            and not (w is not None and (w.requires_grad or w.dim() != 1))
         ):
             return self._csr_sum(values, w)
         per_edge = values.index_select(-2, self.src)
@@ -158,23 +186,23 @@ class EdgeList:
             per_edge = per_edge * w.unsqueeze(-1)
         return self._scatter(per_edge)
 
+    def _matrix(self, M: int) -> CSRSum:
+        """The ``(N, M)`` sparse matrix of the edges (rows = targets), entries in edge order."""
+        op = self._ops.get(M)
+        if op is None:
+            order, _, crow = self.csr()
+            op = CSRSum(self.dst, self.src, (self.n, M), csr=(order, crow, self.src[order]))
+            self._ops[M] = op
+        return op
+
     def _csr_sum(self, values: Tensor, w: Tensor | None) -> Tensor:
         M, F = values.shape[-2:]
         lead = values.shape[:-2]
-        order, _, crow = self.csr()
-        if w is None:
-            vals = torch.ones(order.numel(), dtype=values.dtype, device=values.device)
-        else:
-            vals = w.to(values.dtype)[order]
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*[Ss]parse CSR.*", category=UserWarning)
-            A = torch.sparse_csr_tensor(
-                crow, self.src[order], vals, (self.n, M), check_invariants=False
-            )
-            # leading axes share the graph: one product on (M, lead * F) columns (sized
-            # explicitly: -1 is ambiguous for M = 0 points)
-            cols = values.movedim(-2, 0).reshape(M, math.prod(lead) * F)
-            out = A @ cols
+        vals = None if w is None else w.to(values.dtype)
+        # leading axes share the graph: one product on (M, lead * F) columns (sized
+        # explicitly: -1 is ambiguous for M = 0 points)
+        cols = values.movedim(-2, 0).reshape(M, math.prod(lead) * F)
+        out = self._matrix(M)(cols, vals)
         return out.view(self.n, *lead, F).movedim(0, -2)
 
     def gather(self, values: Tensor) -> Tensor:
@@ -209,9 +237,9 @@ class EdgeList:
 
     def reweighted(self, w: Tensor | None) -> EdgeList:
         """The same edges with the weights ``w`` (``(..., E)`` or ``None``); the CSR order
-        is shared."""
+        and the sparse matrices are shared."""
         out = EdgeList(self.src, self.dst, self.n, w)
-        out._csr = self._csr
+        out._csr, out._ops = self._csr, self._ops
         return out
 
     def padded(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
