@@ -19,7 +19,7 @@ from ..manifolds import validation as V
 from ..manifolds.precision import float32_math
 from .batch import edge_index_to_neighbours
 from .gather import knn_gather
-from .sparse_sum import CSRSum
+from .sparse_sum import CSRSum, group_order
 
 __all__ = ["DenseNeighbourhoods", "EdgeList", "neighbour_sum"]
 
@@ -158,7 +158,7 @@ class EdgeList:
             if d.numel() < 2 or bool((d[1:] >= d[:-1]).all()):  # grouped already (knn_graph)
                 order = torch.arange(d.numel(), device=d.device)
             else:
-                order = torch.argsort(d, stable=True)
+                order = group_order(d, self.n)
             counts = torch.bincount(self.dst, minlength=self.n)
             crow = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
             self._csr = (order, counts, crow)

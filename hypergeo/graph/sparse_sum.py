@@ -26,10 +26,11 @@ from __future__ import annotations
 import warnings
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["CSRSum"]
+__all__ = ["CSRSum", "group_order"]
 
 # (perm or None, crow (R + 1,), col (nnz,)): pattern entry i is entry perm[i] of the entry order
 Pattern = tuple[Tensor | None, Tensor, Tensor]
@@ -39,9 +40,19 @@ def _sorted(t: Tensor) -> bool:
     return t.numel() < 2 or bool((t[1:] >= t[:-1]).all())
 
 
+def group_order(keys: Tensor, n: int) -> Tensor:
+    """``torch.argsort(keys, stable=True)`` for int64 ``keys`` in ``[0, n)``, faster on the CPU:
+    numpy's radix sort of ``uint16`` keys for ``n <= 2^16`` (5-7x at 5e3-2e4 keys), else
+    torch's sort of ``int32`` keys (about 2x at 1e6 keys; int64 beyond). The same permutation."""
+    if keys.device.type == "cpu" and n <= 2**16:
+        order = np.argsort(keys.numpy().astype(np.uint16), kind="stable")
+        return torch.from_numpy(order.astype(np.int64, copy=False))
+    return torch.argsort(keys.to(torch.int32) if n <= 2**31 else keys, stable=True)
+
+
 def _pattern(keys: Tensor, other: Tensor, n: int) -> Pattern:
     """The CSR pattern of the entries grouped by ``keys`` (``n`` rows), stably."""
-    perm = None if _sorted(keys) else torch.argsort(keys, stable=True)
+    perm = None if _sorted(keys) else group_order(keys, n)
     counts = torch.bincount(keys, minlength=n)
     crow = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
     return perm, crow, other if perm is None else other[perm]

@@ -245,3 +245,13 @@ def test_csr_sum_learned_values() -> None:
 def test_csr_sum_rejects_rows_none_without_grouped_pattern() -> None:
     with pytest.raises(ValueError, match="rows may be None"):
         CSRSum(None, torch.zeros(3, dtype=torch.int64), (2, 2))
+
+
+@pytest.mark.parametrize("n", [1, 7, 2**16, 2**16 + 1, 3 * 10**6])
+def test_group_order_is_the_stable_argsort(n) -> None:
+    g = _gen(11)
+    keys = torch.randint(0, n, (5000,), generator=g)
+    keys[:50] = n - 1  # the largest key, repeated
+    order = sparse_sum.group_order(keys, n)
+    assert order.dtype == torch.int64
+    assert torch.equal(order, torch.argsort(keys, stable=True))
