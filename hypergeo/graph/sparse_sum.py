@@ -43,11 +43,14 @@ def _sorted(t: Tensor) -> bool:
 def group_order(keys: Tensor, n: int) -> Tensor:
     """``torch.argsort(keys, stable=True)`` for int64 ``keys`` in ``[0, n)``, faster on the CPU:
     numpy's radix sort of ``uint16`` keys for ``n <= 2^16`` (5-7x at 5e3-2e4 keys), else
-    torch's sort of ``int32`` keys (about 2x at 1e6 keys; int64 beyond). The same permutation."""
-    if keys.device.type == "cpu" and n <= 2**16:
+    torch's sort of ``int32`` keys (about 2x at 1e6 keys; int64 beyond, and on other devices).
+    The same permutation."""
+    if keys.device.type != "cpu" or n > 2**31:
+        return torch.argsort(keys, stable=True)
+    if n <= 2**16:
         order = np.argsort(keys.numpy().astype(np.uint16), kind="stable")
         return torch.from_numpy(order.astype(np.int64, copy=False))
-    return torch.argsort(keys.to(torch.int32) if n <= 2**31 else keys, stable=True)
+    return torch.argsort(keys.to(torch.int32), stable=True)
 
 
 def _pattern(keys: Tensor, other: Tensor, n: int) -> Pattern:
