@@ -23,7 +23,7 @@ that stays eager (its backward is a sparse product):
 The forwards are :func:`~hypergeo.manifolds.lorentz.kernels.centroid_lorentz`'s arithmetic
 (the same values); the backwards equal autograd through it to rounding, each step in the
 dtype the eager graph uses (float64 sums keep float64 gradients). They run where
-:func:`~hypergeo.manifolds.ball.fused.fusable` (the curvature needs no gradient); a backward
+:func:`~hypergeo.manifolds.fusion.fusable` (the curvature needs no gradient); a backward
 run with grad mode on goes through the eager forms (:func:`values_eager`,
 :func:`point_eager`), so double backward stays right.
 """
@@ -36,7 +36,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..ball.fused import dot, eager_vjp
+from ..fusion import dot, eager_vjp
 from ..numerics import safe_norm
 from . import math as L
 

@@ -14,7 +14,7 @@ For ``out = phi(|x|) x`` the backward is ``phi g + ((psi - phi) / |x|^2) <g, x> 
 an absolute ``eps |g|``, rounding); for ``y_s = alpha(|u|, <u, b_s>, |b_s|^2) u + b_s`` it is
 ``alpha g + (alpha' / |u|) <g, u> u + alpha_q <g, u> b_s``. The forwards are the eager
 kernels' arithmetic (the same values); the backwards equal autograd through them to rounding.
-They run where the curvature needs no gradient (:func:`~hypergeo.manifolds.ball.fused.
+They run where the curvature needs no gradient (:func:`~hypergeo.manifolds.fusion.
 fusable`); elsewhere the eager kernels run. The centroid's per-point and per-target steps
 are in :mod:`~hypergeo.manifolds.lorentz.centroid_fused`.
 """
@@ -27,8 +27,8 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..ball.fused import Radial, RadialForm, eager_vjp, fusable
-from ..ball.fused import dot as _dot
+from ..fusion import Radial, RadialForm, eager_vjp, fusable
+from ..fusion import dot as _dot
 from ..numerics import norm as _norm
 from ..numerics import safe_norm as _safe_norm
 from ..numerics import tiny as _tiny
@@ -40,7 +40,7 @@ __all__ = ["exp0_features", "exp0_transport", "log0_features"]
 
 def _log0_features_compute(xs: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """``asinh(s|x_s|) x_s / (s|x_s|)`` (``Lorentz.logmap0_features``' arithmetic) for
-    :class:`~hypergeo.manifolds.ball.fused.Radial`: ``psi = 1 / sqrt(1 + S^2)``, torch's
+    :class:`~hypergeo.manifolds.fusion.Radial`: ``psi = 1 / sqrt(1 + S^2)``, torch's
     ``asinh`` backward."""
     n = _norm(xs)
     S = c.sqrt() * n
@@ -199,7 +199,7 @@ def _transport_eager(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
 
 def log0_features(x: Tensor, c: Tensor) -> Tensor:
     """The spatial part of ``log_o(x)``, ``x: (..., D+1) -> (..., D)``: the fused Function
-    where :func:`~hypergeo.manifolds.ball.fused.fusable`, else the eager arithmetic."""
+    where :func:`~hypergeo.manifolds.fusion.fusable`, else the eager arithmetic."""
     xs = x[..., 1:]
     if fusable(c, x):
         return Radial.apply(xs, c, _LOG0_FEATURES)
@@ -208,7 +208,7 @@ def log0_features(x: Tensor, c: Tensor) -> Tensor:
 
 def exp0_features(v: Tensor, c: Tensor) -> Tensor:
     """``exp_o((0, v))``, ``v: (..., D) -> (..., D+1)``: the fused Function where
-    :func:`~hypergeo.manifolds.ball.fused.fusable`, else :func:`hypergeo.lorentz.expmap0`'s
+    :func:`~hypergeo.manifolds.fusion.fusable`, else :func:`hypergeo.lorentz.expmap0`'s
     kernel."""
     if fusable(c, v):
         return _Exp0Features.apply(v, c)
@@ -218,7 +218,7 @@ def exp0_features(v: Tensor, c: Tensor) -> Tensor:
 def exp0_transport(u: Tensor, b: Tensor, c: Tensor) -> Tensor:
     """:func:`~hypergeo.manifolds.lorentz.kernels.exp0_transport` of the projected bias
     (``hypergeo.lorentz.project(b)``): ``u: (..., D)``, ``b: (D+1,)`` ``-> (..., D+1)``; one
-    fused Function where :func:`~hypergeo.manifolds.ball.fused.fusable`."""
+    fused Function where :func:`~hypergeo.manifolds.fusion.fusable`."""
     if not fusable(c, u, b):
         return _transport_eager(u, b, c)
     lead, D = u.shape[:-1], u.shape[-1]

@@ -15,7 +15,7 @@ import torch
 from torch import Tensor
 
 from .. import validation as V
-from ..ball.fused import fusable
+from ..fusion import fusable
 from ..numerics import FLOAT32_GAIN
 from ..precision import float32_math
 from . import centroid_fused as CF
