@@ -23,7 +23,7 @@ Device-agnostic torch only (no compiled extension); ``c`` is a tensor of the inp
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
@@ -35,6 +35,9 @@ from ..numerics import sq as _sq
 from ..numerics import tiny as _tiny
 from . import kernels
 from . import math as P
+
+if TYPE_CHECKING:
+    from ..neighbourhoods import Neighbourhoods
 
 __all__ = ["MIDPOINT", "exp0", "exp0_add", "log0", "midpoint"]
 
@@ -342,7 +345,7 @@ MIDPOINT = kernels.MidpointSteps(
 )
 
 
-def midpoint(x: Tensor, nb: Any, c: Tensor) -> Tensor:
+def midpoint(x: Tensor, nb: Neighbourhoods, c: Tensor) -> Tensor:
     """The Einstein midpoint of every neighbourhood
     (:func:`~hypergeo.manifolds.ball.kernels.midpoint_ball`), its one-product tiers' steps
     the fused Functions where :func:`fusable` (the same values)."""
