@@ -139,22 +139,18 @@ def test_the_per_target_step_has_eager_zeros_at_its_clamps() -> None:
     assert not gW1[3].any() and not gW2[3].any()  # W replaced by tiny
 
 
+@pytest.mark.parametrize(
+    "check",
+    [torch.autograd.gradcheck, torch.autograd.gradgradcheck],
+    ids=["gradcheck", "gradgradcheck-through-the-eager-forms"],
+)
 @pytest.mark.parametrize("layout", sorted(LAYOUTS))
-def test_gradcheck(layout) -> None:
+def test_gradchecks(layout, check) -> None:
     make, w = SMALL[layout]()
     x = _points(12, 3, 2.0).requires_grad_()
     w = w.clone().requires_grad_()
     c = torch.tensor(C, dtype=F64)
-    assert torch.autograd.gradcheck(lambda x, w: LK.centroid_lorentz(x, make(w), c), (x, w))
-
-
-@pytest.mark.parametrize("layout", sorted(LAYOUTS))
-def test_gradgradcheck_through_the_eager_forms(layout) -> None:
-    make, w = SMALL[layout]()
-    x = _points(12, 3, 2.0).requires_grad_()
-    w = w.clone().requires_grad_()
-    c = torch.tensor(C, dtype=F64)
-    assert torch.autograd.gradgradcheck(lambda x, w: LK.centroid_lorentz(x, make(w), c), (x, w))
+    assert check(lambda x, w: LK.centroid_lorentz(x, make(w), c), (x, w))
 
 
 @pytest.mark.parametrize("C_max", [1.5, C_F32, 4.0, 100.0])
