@@ -43,12 +43,12 @@ RHO_BALL = 2 * math.atanh(R32)  # the ball's threshold as a geodesic radius (2.1
 RHO_LORENTZ = math.acosh(C32)  # (1.32)
 
 
-class Dense(DenseNeighbourhoods):
-    """Dense neighbourhoods that record the dtype of every neighbourhood sum and the number
-    of per-edge gathers (the exact path's)."""
+class _Recording:
+    """Records the dtype of every neighbourhood sum and the number of per-edge gathers (the
+    exact path's) of the layout it is mixed into."""
 
-    def __init__(self, idx: torch.Tensor, w: torch.Tensor | None) -> None:
-        super().__init__(idx, w)
+    def __init__(self, *args: object) -> None:
+        super().__init__(*args)
         self.sums: list[torch.dtype] = []
         self.gathers = 0
 
@@ -61,21 +61,15 @@ class Dense(DenseNeighbourhoods):
         return super().gather(values)
 
 
-class Edges(EdgeList):
-    """The edge-list layout, recording like :class:`Dense`."""
+class Dense(_Recording, DenseNeighbourhoods):
+    """Dense neighbourhoods ``(idx, w)``, recording (:class:`_Recording`)."""
+
+
+class Edges(_Recording, EdgeList):
+    """The edge-list layout ``(src, dst, n)``, unweighted, recording like :class:`Dense`."""
 
     def __init__(self, src: torch.Tensor, dst: torch.Tensor, n: int) -> None:
         super().__init__(src, dst, n, None)
-        self.sums: list[torch.dtype] = []
-        self.gathers = 0
-
-    def sum(self, values: torch.Tensor, w: torch.Tensor | None) -> torch.Tensor:
-        self.sums.append(values.dtype)
-        return super().sum(values, w)
-
-    def gather(self, values: torch.Tensor) -> torch.Tensor:
-        self.gathers += 1
-        return super().gather(values)
 
 
 def _route(nb: Dense | Edges) -> str:
