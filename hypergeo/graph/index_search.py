@@ -43,6 +43,7 @@ from ..manifolds.ranking import IndexChart, NeighbourRanking, Operands
 from . import index as I
 from ._parallel import run_blocks, run_pinned, workers
 from .search import search
+from .select import select_k
 
 __all__ = ["ALGORITHMS", "check_algorithm", "index_search", "use_index"]
 
@@ -627,7 +628,7 @@ class _Search:
         old_t = self.t.view(-1, k).index_select(0, rows)
         old_i = self.idx.view(-1, k).index_select(0, rows)
         old_a = self.aux.view(-1, k).index_select(0, rows)
-        best, pos = torch.cat([old_t, t], dim=1).topk(k, dim=1, largest=False, sorted=False)
+        best, pos = select_k(torch.cat([old_t, t], dim=1), k)
         self.t.view(-1, k).index_copy_(0, rows, best)
         self.idx.view(-1, k).index_copy_(0, rows, torch.cat([old_i, idx], dim=1).gather(1, pos))
         self.aux.view(-1, k).index_copy_(0, rows, torch.cat([old_a, aux], dim=1).gather(1, pos))

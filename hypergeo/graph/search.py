@@ -37,7 +37,7 @@ from torch import Tensor
 from ..manifolds.numerics import RERANK_ELEMS, direct_norm, full_precision_matmul
 from ..manifolds.ranking import NeighbourRanking, Operands
 from ._parallel import run_blocks, workers
-from .select import smallest_k
+from .select import select_k, smallest_k
 
 __all__ = ["BLOCK_ELEMS", "RERANK_ELEMS", "SPARE", "direct_norm", "search"]
 
@@ -100,7 +100,7 @@ def search(
         del lb
         t, aux = ops.candidates(b0, b1, r0, r1, cand)
         t = t.masked_fill_(torch.isinf(lbk), inf)  # masked: self, padding
-        tk, pos = t.topk(k, dim=-1, largest=False, sorted=False)
+        tk, pos = select_k(t, k)
         idx_k, aux_k = cand.gather(-1, pos), aux.gather(-1, pos)
         out[b0:b1, r0:r1] = idx_k
         out_aux[b0:b1, r0:r1] = aux_k

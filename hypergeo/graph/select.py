@@ -10,19 +10,31 @@ smallest ``m_j`` (plus the ``M mod b`` tail scores, always kept). Proof: a score
 those blocks is ``>= m_{j(s)} >= m_j`` for each of the ``k`` chosen ``j``, and the chosen minima
 are ``k`` distinct scores, so ``k`` scores precede ``s`` (ties aside, which any exact selection
 breaks arbitrarily). The block minima are selected by the same rule, recursively, and the
-final ``topk`` runs over ``k b`` candidates only.
+final selection runs over ``k b`` candidates only.
+
+The base selection (:func:`select_k`) is ``torch.topk`` except for float32 / float64 tensors
+on a CPU, where it is numpy's introselect: ``np.partition`` gives each row's ``k``-th smallest
+value ``tau`` (values only: 3-7x faster than ``topk`` on rows of 20-256 scores), the positions
+are the scores ``<= tau`` read back in row order by one ``np.flatnonzero`` (exactly ``k`` per
+row unless ``tau`` is tied; then the scores ``< tau`` and the first tied ones). Both return the
+same multiset of values, so a search's result does not depend on which one ran; positions
+may differ between tied values, as between any two exact selections.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["smallest_k"]
+__all__ = ["select_k", "smallest_k"]
 
 #: Slices per strided block, largest first: the first with at least ``2 k`` blocks is used
-#: (8: ``8 k`` candidates per row; 4 for rows of ``8 k`` to ``16 k`` scores, 1.3x faster than
-#: ``topk`` on 256 scores, ``k = 20``, measured on the CPU box; below, plain ``topk``).
+#: (8: ``8 k`` candidates per row; 4 for rows of ``8 k`` to ``16 k`` scores; below, one
+#: :func:`select_k`). With numpy's selection as the base, measured on the CPU box (1 thread,
+#: ``k = 20``): 4.1 ms for (16, 256, 256) scores against 5.2 ms for one ``select_k`` and 12.2
+#: ms for ``topk``; (4, 778, 778) 6.8 / 8.5 / 24.4 ms; (2, 512, 4096) 4.8 / 10.3 / 12.6 ms;
+#: ``(8,)``, ``(4,)`` and ``(16, 8, 4)`` were no faster.
 BLOCKS = (8, 4)
 
 
@@ -41,7 +53,7 @@ def smallest_k(scores: Tensor, k: int) -> tuple[Tensor, Tensor]:
         )
     b = next((b for b in BLOCKS if M // b >= 2 * k), None)
     if b is None:
-        return scores.topk(k, dim=-1, largest=False, sorted=False)
+        return select_k(scores, k)
     n = M // b
     full = n * b
     view = scores[..., :full].unflatten(-1, (b, n))  # (..., b, n): slice t, block j
@@ -51,9 +63,48 @@ def smallest_k(scores: Tensor, k: int) -> tuple[Tensor, Tensor]:
     cand = view.gather(-1, blocks.unsqueeze(-2).expand(*lead, b, k)).flatten(-2)
     if full < M:
         cand = torch.cat([cand, scores[..., full:]], dim=-1)
-    values, pos = cand.topk(k, dim=-1, largest=False, sorted=False)
+    values, pos = select_k(cand, k)
     cols = torch.div(pos, k, rounding_mode="floor") * n + blocks.gather(-1, pos.remainder(k))
     if full < M:
         in_tail = pos >= b * k
         cols = torch.where(in_tail, pos - b * k + full, cols)
     return values, cols
+
+
+def select_k(scores: Tensor, k: int) -> tuple[Tensor, Tensor]:
+    """The ``k`` smallest entries of every row and their positions, in no particular order,
+    by one selection (no blocks): ``scores: (..., M)`` as in :func:`smallest_k` (``1 <= k <=
+    M`` not checked here) ``-> (values (..., k), indices (..., k) int64)``.
+
+    ``torch.topk`` on every device and dtype except float32 / float64 on a CPU, where it is
+    :func:`_partition_k` (see the module); both rank NaN above every number (a row with
+    fewer than ``k`` numbers: its numbers and NaNs).
+    """
+    if scores.device.type == "cpu" and scores.dtype in _NUMPY_DTYPES and scores.numel() > 0:
+        return _partition_k(scores, k)
+    return scores.topk(k, dim=-1, largest=False, sorted=False)
+
+
+_NUMPY_DTYPES = (torch.float32, torch.float64)
+
+
+def _partition_k(scores: Tensor, k: int) -> tuple[Tensor, Tensor]:
+    """:func:`select_k` through ``np.partition`` and ``np.flatnonzero`` (CPU float tensors)."""
+    M = scores.shape[-1]
+    a = scores.detach().reshape(-1, M).contiguous().numpy()
+    R = a.shape[0]
+    tau = np.partition(a, k - 1, axis=1)[:, k - 1 : k]  # (R, 1): each row's k-th smallest
+    sel = a <= tau  # at least k per row, exactly k unless tau is tied or NaN
+    nan = np.isnan(tau)  # fewer than k numbers in the row (partition, like topk, sorts NaN last)
+    if nan.any() or np.count_nonzero(sel) != R * k:
+        # the scores below tau, then the first tied ones (a NaN row: its numbers, then NaNs)
+        below = a < tau
+        tied = sel & ~below
+        if nan.any():
+            below |= nan & ~np.isnan(a)
+            tied |= nan & np.isnan(a)
+        need = k - np.count_nonzero(below, axis=1, keepdims=True)
+        sel = below | (tied & (np.cumsum(tied, axis=1) <= need))
+    cols = np.flatnonzero(sel).reshape(R, k) - (np.arange(R) * M)[:, None]
+    idx = torch.from_numpy(cols.astype(np.int64, copy=False)).view(*scores.shape[:-1], k)
+    return scores.gather(-1, idx), idx
