@@ -21,7 +21,7 @@ The tree (:func:`build`) is complete and implicit: ``2^depth`` leaves of ``leaf`
 (``slots = 2^depth * leaf >= M``, the extra slots are padding), node ``j`` of level ``l``
 (heap numbering, root ``1``, children ``2j, 2j + 1``) holds the slots ``[(j - 2^l) s, (j -
 2^l + 1) s)``, ``s = slots / 2^l``. Each level splits every node at the median of its cell's
-longest axis (``torch.kthvalue`` per node, ties split in order), for all nodes and batch
+longest axis (:func:`.select.kth_smallest` per node, ties split in order), for all nodes and batch
 elements at once: ``depth`` passes over the points, no per-point Python loop, ``O(M)``
 memory. Node boxes are the tight bounding boxes of their valid points (padding and invalid
 points never count), computed bottom-up from the leaves.
@@ -36,6 +36,7 @@ import torch
 from torch import Tensor
 
 from ..manifolds.ranking import IndexChart
+from .select import kth_smallest
 
 __all__ = [
     "LEAF_SIZE",
@@ -120,7 +121,7 @@ def build(z: Tensor, w: Tensor | None, valid: Tensor | None, leaf_size: int = LE
         src = (base + order) + dim.repeat_interleave(size, dim=1) * (B * (M + 1))
         key = flat.index_select(0, src.view(-1)).view(B, S).masked_fill_(~slot_ok, inf)
         key = key.view(B, nodes, size)
-        med = key.kthvalue(half, dim=-1, keepdim=True).values  # (B, nodes, 1)
+        med = kth_smallest(key, half)  # (B, nodes, 1)
         less = key < med
         eq = key == med
         quota = half - less.sum(dim=-1, keepdim=True)

@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hypergeo.graph.select import BLOCKS, _partition_k, select_k, smallest_k
+from hypergeo.graph.select import BLOCKS, _partition_k, kth_smallest, select_k, smallest_k
 
 
 def _check(scores: torch.Tensor, k: int) -> None:
@@ -134,3 +134,15 @@ def test_a_nan_row_beside_a_tied_row() -> None:
     nan = float("nan")
     scores = torch.tensor([[nan, nan, nan, 1.0, nan, nan], [0.0] * 6])
     _check_select(_partition_k, scores, 3)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64, torch.float16])
+def test_kth_smallest_is_kthvalue(dtype) -> None:
+    """the same value as torch.kthvalue (numpy's on CPU float32 / float64), ties and inf."""
+
+    g = torch.Generator().manual_seed(5)
+    scores = (torch.rand(3, 7, 41, generator=g) * 5).floor().to(dtype)
+    scores[torch.rand(scores.shape, generator=g) < 0.3] = float("inf")
+    for k in (1, 2, 20, 41):
+        ref = scores.kthvalue(k, dim=-1, keepdim=True).values
+        torch.testing.assert_close(kth_smallest(scores, k), ref, rtol=0, atol=0)
