@@ -139,7 +139,6 @@ def test_a_nan_row_beside_a_tied_row() -> None:
 @pytest.mark.parametrize("dtype", [torch.float32, torch.float64, torch.float16])
 def test_kth_smallest_is_kthvalue(dtype) -> None:
     """the same value as torch.kthvalue (numpy's on CPU float32 / float64), ties and inf."""
-
     g = torch.Generator().manual_seed(5)
     scores = (torch.rand(3, 7, 41, generator=g) * 5).floor().to(dtype)
     scores[torch.rand(scores.shape, generator=g) < 0.3] = float("inf")
