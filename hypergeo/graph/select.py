@@ -99,18 +99,47 @@ def kth_smallest(scores: Tensor, k: int) -> Tensor:
     ``kthvalue`` there), ``torch.kthvalue`` elsewhere (NaN ranks above every number in
     both)."""
     if _numpy_rows(scores):
-        M = scores.shape[-1]
-        a = scores.detach().reshape(-1, M).contiguous().numpy()
-        kth = np.partition(a, k - 1, axis=1)[:, k - 1 : k]
+        a = _numpy_view(scores)
+        kth = np.empty((a.shape[0], 1), dtype=a.dtype)
+        for r0, r1 in _chunks(a):
+            kth[r0:r1] = np.partition(a[r0:r1], k - 1, axis=1)[:, k - 1 : k]
         return torch.from_numpy(kth).view(*scores.shape[:-1], 1)
     return scores.kthvalue(k, dim=-1, keepdim=True).values
 
 
+#: Scores per numpy call (1 MiB of float32): ``np.partition`` copies its rows, and larger
+#: temporaries made glibc's heap trim and fault its pages in again on the tensors allocated
+#: next (measured: the ball's brute-force search of (8, 778, 64) points 51-58 ms with
+#: one call per block against 40-42 ms in chunks of 2^16-2^18 scores; 2^12 was slower again).
+CHUNK_ELEMS = 2**18
+
+
+def _numpy_view(scores: Tensor) -> np.ndarray:
+    """``scores: (..., M)`` as a C-contiguous ``(R, M)`` array (a view when it can be)."""
+    return scores.detach().reshape(-1, scores.shape[-1]).contiguous().numpy()
+
+
+def _chunks(a: np.ndarray) -> list[tuple[int, int]]:
+    """Row ranges of ``a: (R, M)`` of about :data:`CHUNK_ELEMS` scores (at least one row)."""
+    step = max(1, CHUNK_ELEMS // max(1, a.shape[1]))
+    return [(r0, min(a.shape[0], r0 + step)) for r0 in range(0, a.shape[0], step)]
+
+
 def _partition_k(scores: Tensor, k: int) -> tuple[Tensor, Tensor]:
-    """:func:`select_k` through ``np.partition`` and ``np.flatnonzero`` (CPU float tensors)."""
-    M = scores.shape[-1]
-    a = scores.detach().reshape(-1, M).contiguous().numpy()
-    R = a.shape[0]
+    """:func:`select_k` through ``np.partition`` and ``np.flatnonzero`` (CPU float tensors),
+    in chunks of rows (:data:`CHUNK_ELEMS`)."""
+    a = _numpy_view(scores)
+    cols = np.empty((a.shape[0], k), dtype=np.int64)
+    for r0, r1 in _chunks(a):
+        cols[r0:r1] = _partition_rows(a[r0:r1], k)
+    idx = torch.from_numpy(cols).view(*scores.shape[:-1], k)
+    return scores.gather(-1, idx), idx
+
+
+def _partition_rows(a: np.ndarray, k: int) -> np.ndarray:
+    """The positions ``(R, k)`` of the ``k`` smallest of every row of ``a: (R, M)``, in
+    increasing order within a row (ties at the ``k``-th value: the first ones)."""
+    R, M = a.shape
     tau = np.partition(a, k - 1, axis=1)[:, k - 1 : k]  # (R, 1): each row's k-th smallest
     sel = a <= tau  # at least k per row, exactly k unless tau is tied or NaN
     nan = np.isnan(tau)  # fewer than k numbers in the row (partition, like topk, sorts NaN last)
@@ -123,6 +152,4 @@ def _partition_k(scores: Tensor, k: int) -> tuple[Tensor, Tensor]:
             tied |= nan & np.isnan(a)
         need = k - np.count_nonzero(below, axis=1, keepdims=True)
         sel = below | (tied & (np.cumsum(tied, axis=1) <= need))
-    cols = np.flatnonzero(sel).reshape(R, k) - (np.arange(R) * M)[:, None]
-    idx = torch.from_numpy(cols.astype(np.int64, copy=False)).view(*scores.shape[:-1], k)
-    return scores.gather(-1, idx), idx
+    return np.flatnonzero(sel).reshape(R, k) - (np.arange(R) * M)[:, None]

@@ -125,7 +125,7 @@ def test_select_k_takes_topk_where_numpy_cannot() -> None:
 def test_the_search_kernel_widths_with_partition() -> None:
     """the block stage's rows (64 block minima, 80 candidates, k + SPARE exact scores)."""
     g = torch.Generator().manual_seed(4)
-    for m, k in ((64, 20), (80, 20), (20, 16), (256, 20)):
+    for m, k in ((64, 20), (80, 20), (20, 16), (256, 20), (778, 20)):  # 1-4 chunks of rows
         _check_select(_partition_k, torch.rand(16, 256, m, generator=g), k)
 
 
@@ -140,8 +140,10 @@ def test_a_nan_row_beside_a_tied_row() -> None:
 def test_kth_smallest_is_kthvalue(dtype) -> None:
     """the same value as torch.kthvalue (numpy's on CPU float32 / float64), ties and inf."""
     g = torch.Generator().manual_seed(5)
-    scores = (torch.rand(3, 7, 41, generator=g) * 5).floor().to(dtype)
-    scores[torch.rand(scores.shape, generator=g) < 0.3] = float("inf")
-    for k in (1, 2, 20, 41):
-        ref = scores.kthvalue(k, dim=-1, keepdim=True).values
-        torch.testing.assert_close(kth_smallest(scores, k), ref, rtol=0, atol=0)
+    # one numpy call, and rows in chunks of CHUNK_ELEMS with a shorter last chunk
+    for shape in ((3, 7, 41), (2, 7001, 41)):
+        scores = (torch.rand(shape, generator=g) * 5).floor().to(dtype)
+        scores[torch.rand(scores.shape, generator=g) < 0.3] = float("inf")
+        for k in (1, 2, 20, 41):
+            ref = scores.kthvalue(k, dim=-1, keepdim=True).values
+            torch.testing.assert_close(kth_smallest(scores, k), ref, rtol=0, atol=0)
