@@ -3,19 +3,28 @@ r"""What the models' fused autograd Functions share (``hypergeo/manifolds/{ball,
 A fused Function computes a per-point chain (``exp_0``, ``log_0``, the bias step, the
 midpoint's or the centroid's steps) with a closed-form backward over per-row scalars. Here:
 when they apply (:func:`fusable`), the one-pass inner product they use (:func:`dot`), the
-eager fallback of a differentiable backward (:func:`eager_vjp`) and the Function of every map
-of the form ``out = phi(|x|) x`` (:class:`Radial`, given a model's :class:`RadialForm`).
+eager fallback of a differentiable backward (:func:`eager_vjp`), the row blocks they run in
+on large inputs (:func:`by_rows`) and the Function of every map of the form ``out = phi(|x|)
+x`` (:class:`Radial`, given a model's :class:`RadialForm`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor
 
-__all__ = ["Radial", "RadialForm", "dot", "eager_vjp", "fusable"]
+__all__ = ["ROW_BLOCK_ELEMS", "Radial", "RadialForm", "by_rows", "dot", "eager_vjp", "fusable"]
+
+#: Elements of the widest row-shaped tensor per block of :func:`by_rows` (1 MiB of float32).
+#: A chain over a large input allocates each temporary at full size, and on Linux / glibc a
+#: buffer above 32 MiB is a fresh ``mmap`` whose pages fault in at first touch: measured on
+#: the CPU box, ``a * b`` for ``(1e6, 16)`` float32 took 48 ms into a new tensor against 5.5
+#: ms into an existing one. In blocks, the temporaries are small, reused from the heap and
+#: stay in cache; only the outputs are allocated at full size, once.
+ROW_BLOCK_ELEMS = 2**18
 
 
 def fusable(c: Tensor, *tensors: Tensor) -> bool:
@@ -47,6 +56,45 @@ def eager_vjp(
     return tuple(next(grads) if n else None for n in needs)
 
 
+def by_rows(
+    fn: Callable[..., tuple[Tensor, ...]],
+    rowed: Sequence[Tensor],
+    *shared: object,
+    reduced: int = 0,
+) -> tuple[Tensor, ...]:
+    """``fn(*rowed, *shared)`` computed on blocks of rows, for a ``fn`` whose every output
+    row depends only on the same rows of ``rowed`` (a per-point chain).
+
+    ``rowed``: tensors ``(..., w_i)`` of one leading shape; ``fn`` returns tensors ``(...,
+    w_o)`` of that leading shape, then ``reduced`` sums over its rows (any shape). With more
+    than :data:`ROW_BLOCK_ELEMS` elements in the widest row-shaped tensor, ``fn`` runs on
+    row blocks of the flattened ``(R, w)`` inputs, its row outputs are written into tensors
+    allocated once and its sums added up; otherwise (and when the leading shapes differ: a
+    broadcast) it is one call. The same operations on the same rows either way: the values
+    are one call's, except the sums' order of addition."""
+    lead = rowed[0].shape[:-1]
+    width = max(t.shape[-1] for t in rowed)
+    n = rowed[0].numel() // max(1, rowed[0].shape[-1])
+    step = max(1, ROW_BLOCK_ELEMS // max(1, width))
+    if n <= step or any(t.shape[:-1] != lead for t in rowed):
+        return fn(*rowed, *shared)
+    flat = [t.reshape(n, t.shape[-1]) for t in rowed]
+    outs: list[Tensor] = []
+    for r0 in range(0, n, step):
+        part = fn(*(t[r0 : r0 + step] for t in flat), *shared)
+        n_rows = len(part) - reduced
+        if not outs:
+            outs = [p.new_empty(n, p.shape[-1]) for p in part[:n_rows]]
+            outs += [p.clone() for p in part[n_rows:]]
+        else:
+            for o, p in zip(outs[n_rows:], part[n_rows:], strict=True):
+                o += p
+        for o, p in zip(outs[:n_rows], part[:n_rows], strict=True):
+            o[r0 : r0 + step] = p
+    n_rows = len(outs) - reduced
+    return tuple(o.view(*lead, o.shape[-1]) for o in outs[:n_rows]) + tuple(outs[n_rows:])
+
+
 # --- exp_0 and log_0: out = phi(|x|) x ---------------------------------------------------------
 #
 # d(phi(|x|) x) = phi dx + (phi'(|x|) / |x|) <dx, x> x, and phi' / |x| = (psi - phi) / |x|^2
@@ -71,7 +119,7 @@ class Radial(torch.autograd.Function):
     @staticmethod
     def forward(ctx: Any, x: Tensor, c: Tensor, form: RadialForm) -> Tensor:  # type: ignore[override]
         # one output: the backward's per-row scalars are saved, not returned
-        out, phi, slope, n = form.compute(x, c)
+        out, phi, slope, n = by_rows(form.compute, (x,), c)
         ctx.save_for_backward(x, phi, slope, n)
         ctx.c, ctx.form = c, form
         return out
@@ -84,5 +132,9 @@ class Radial(torch.autograd.Function):
         if torch.is_grad_enabled():  # a differentiable backward: through the eager form
             (gx,) = eager_vjp(ctx.form.eager, (x, ctx.c), ctx.needs_input_grad[:1], g)
         else:
-            gx = torch.addcmul(phi * g, slope * (dot(g, x) / n), x)
+            (gx,) = by_rows(_radial_backward, (g, x, phi, slope, n))
         return gx, None, None
+
+
+def _radial_backward(g: Tensor, x: Tensor, phi: Tensor, slope: Tensor, n: Tensor) -> tuple[Tensor]:
+    return (torch.addcmul(phi * g, slope * (dot(g, x) / n), x),)
