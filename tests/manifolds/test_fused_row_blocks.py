@@ -11,6 +11,7 @@ from hypergeo.manifolds import fusion
 from hypergeo.manifolds.ball import fused as BF
 from hypergeo.manifolds.ball import kernels as BK
 from hypergeo.manifolds.ball import math as P
+from hypergeo.manifolds.lorentz import centroid_fused as CF
 from hypergeo.manifolds.lorentz import fused as LF
 
 F64 = torch.float64
@@ -115,3 +116,31 @@ def test_by_rows_blocks_sums_and_broadcast(monkeypatch) -> None:
     calls.clear()  # a broadcast operand: one call
     fusion.by_rows(fn, (a, b[:1]), 2.0, reduced=1)
     assert calls == [2]
+
+
+@pytest.mark.parametrize("scale", [1e-3, 0.5, 3.0])
+@pytest.mark.parametrize("b_scale", [0.0, 0.3, 3.0])
+def test_hyperboloid_features_and_bias_step_in_blocks(monkeypatch, scale, b_scale) -> None:
+    u = _u(scale, (43, 6))
+    _blocked_equals_one_call(monkeypatch, lambda v: LF.exp0_features(v, C), [u])
+    b = LF.exp0_features(_u(b_scale, (6,), seed=2), C).detach()
+    _blocked_equals_one_call(
+        monkeypatch, lambda u, b: LF.exp0_transport(u, b, C), [u, b], rel=1e-13
+    )
+
+
+@pytest.mark.parametrize("work", [torch.float32, F64])
+def test_hyperboloid_centroid_steps_in_blocks(monkeypatch, work) -> None:
+    x = LF.exp0_features(_u(0.7, (2, 23, 5)), C).detach().to(work)
+    C64 = CF.cosh64(x[..., 1:], C)
+    _blocked_equals_one_call(
+        monkeypatch, lambda x: CF.CentroidValues.apply(x, C64, C.to(x.dtype), F64), [x]
+    )
+    vals = CF.values_eager(x.to(F64), C, F64).detach()
+    sums, W = vals * 2.5, vals[..., :1].abs() * 0 + 2.5
+    for dtype in (torch.float32, F64):
+
+        def point(s, w, dtype=dtype):
+            return CF.CentroidPoint.apply(s, w, C.to(dtype), dtype)  # c in the points dtype
+
+        _blocked_equals_one_call(monkeypatch, point, [sums, W])

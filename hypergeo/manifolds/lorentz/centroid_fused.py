@@ -36,7 +36,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..fusion import dot, eager_vjp
+from ..fusion import by_rows, dot, eager_vjp
 from ..numerics import safe_norm
 from . import math as L
 
@@ -86,7 +86,8 @@ class CentroidValues(torch.autograd.Function):
     def forward(ctx: Any, x: Tensor, C64: Tensor, c: Tensor, work: torch.dtype) -> Tensor:  # type: ignore[override]
         ctx.save_for_backward(x, C64)
         ctx.c, ctx.work = c, work
-        return values_eager(x, c, work, C64)
+        (out,) = by_rows(_values_rows, (x, C64), c, work)
+        return out
 
     @staticmethod
     def backward(ctx: Any, g: Tensor | None) -> tuple[Tensor | None, None, None, None]:  # type: ignore[override]
@@ -96,11 +97,21 @@ class CentroidValues(torch.autograd.Function):
         if torch.is_grad_enabled():  # a differentiable backward: through the eager form
             eager = functools.partial(values_eager, c=ctx.c, work=ctx.work)
             return (*eager_vjp(eager, (x,), (True,), g), None, None, None)
-        D = x.shape[-1] - 1
-        s64 = ctx.c.sqrt().to(torch.float64)
-        k = (g[..., D:].to(torch.float64) * (s64 * s64) / C64).to(x.dtype)
-        gxs = torch.addcmul(g[..., :D].to(x.dtype), k, x[..., 1:])
-        return torch.cat([torch.zeros_like(gxs[..., :1]), gxs], dim=-1), None, None, None
+        (gx,) = by_rows(_values_backward_rows, (g, x, C64), ctx.c)
+        return gx, None, None, None
+
+
+def _values_rows(x: Tensor, C64: Tensor, c: Tensor, work: torch.dtype) -> tuple[Tensor]:
+    return (values_eager(x, c, work, C64),)
+
+
+def _values_backward_rows(g: Tensor, x: Tensor, C64: Tensor, c: Tensor) -> tuple[Tensor]:
+    """``(0, g_x + (c g_C / C) x_s)`` of rows."""
+    D = x.shape[-1] - 1
+    s64 = c.sqrt().to(torch.float64)
+    k = (g[..., D:].to(torch.float64) * (s64 * s64) / C64).to(x.dtype)
+    gxs = torch.addcmul(g[..., :D].to(x.dtype), k, x[..., 1:])
+    return (torch.cat([torch.zeros_like(gxs[..., :1]), gxs], dim=-1),)
 
 
 class CentroidPoint(torch.autograd.Function):
@@ -112,29 +123,10 @@ class CentroidPoint(torch.autograd.Function):
     def forward(  # type: ignore[override]
         ctx: Any, sums: Tensor, W: Tensor, c: Tensor, dtype: torch.dtype
     ) -> Tensor:
-        D = sums.shape[-1] - 1
-        Wc = _weight(W)
-        xbar = sums[..., :D] / Wc
-        n = torch.linalg.vector_norm(xbar, dim=-1, keepdim=True)
-        sw = c.sqrt().to(W.dtype)
-        Cp = L._cosh_r(n, sw)
-        A = sums[..., D:] / Wc
-        M_raw = 0.5 * Cp * (A - Cp)
-        M = M_raw.clamp_min(0.0)
-        q = 1.0 + 4.0 * M + 4.0 * (M / Cp) ** 2
-        rq = torch.sqrt(q)
-        mu_w = xbar / rq
-        mu = mu_w.to(dtype)
-        # _with_time: the spatial part clamped to the representable range, x0 = hypot(R, |mu|)
-        R = c.rsqrt()
-        nm = safe_norm(mu)
-        lim = L._limit(R, dtype)
-        f = lim / nm.clamp_min(lim)
-        x0 = torch.hypot(R.expand_as(nm), nm * f)
-        saved = (sums, W, Wc, xbar, sw, A, M_raw, q, rq, mu_w, mu, nm, f, x0, lim)
-        ctx.save_for_backward(*saved)
+        out, *rows = by_rows(_point_rows, (sums, W), c, dtype)
+        ctx.save_for_backward(sums, W, c, *rows)
         ctx.c, ctx.dtype = c, dtype
-        return torch.cat([x0, mu * f], dim=-1)
+        return out
 
     @staticmethod
     def backward(  # type: ignore[override]
@@ -142,28 +134,78 @@ class CentroidPoint(torch.autograd.Function):
     ) -> tuple[Tensor | None, Tensor | None, None, None]:
         if g is None:
             return None, None, None, None
-        sums, W, Wc, xbar, sw, A, M_raw, q, rq, mu_w, mu, nm, f, x0, lim = ctx.saved_tensors
+        sums, W, c, *rows = ctx.saved_tensors
         needs = ctx.needs_input_grad[:2]
         if torch.is_grad_enabled():  # a differentiable backward: through the eager form
             eager = functools.partial(point_eager, c=ctx.c, dtype=ctx.dtype)
             return (*eager_vjp(eager, (sums, W), needs, g), None, None)
-        # the output dtype's step: x0 = hypot(R, |mu| f), spatial mu f; where the clamp acts
-        # (|mu| > lim) the radial part is constant: grad mu = f g_s - f <g_s, mu> mu / |mu|^2
-        g0, gs = g[..., :1], g[..., 1:]
-        clamped = nm > lim
-        beta = torch.where(clamped, dot(gs, mu) * (-f / (nm * nm)), g0 / x0)
-        gmu = torch.addcmul(f * gs, beta, mu).to(xbar.dtype)
-        # the work dtype's: mu_w = xbar / sqrt(q), q = A^2 - c |xbar|^2 where M is not clamped
-        # (else q = 1): t = <g_mu, mu_w>, g_q = -t / (2 q), tq = -2 g_q
-        t = dot(gmu, mu_w)
-        free = M_raw >= 0.0
-        tq = torch.where(free, t / q, 0.0)
-        iW = Wc.reciprocal()
-        grad_sums = grad_W = None
-        if needs[0]:  # grad xbar = g_mu / sqrt(q) + c tq xbar, grad A = -tq A
-            g_x = torch.addcmul(gmu * (iW / rq), tq * ((sw * sw) * iW), xbar)
-            grad_sums = torch.cat([g_x, tq * (A * -iW)], dim=-1)
-        if needs[1]:  # -(<grad xbar, xbar> + grad A A) / W: 0 where not clamped (degree 0)
-            kept = free | (W.abs() < torch.finfo(W.dtype).tiny)
-            grad_W = torch.where(kept, 0.0, -t * iW)
-        return grad_sums, grad_W, None, None
+        grad_sums, grad_W = by_rows(_point_backward_rows, (g, W, *rows), c, *needs)
+        return (grad_sums if needs[0] else None), (grad_W if needs[1] else None), None, None
+
+
+def _point_rows(sums: Tensor, W: Tensor, c: Tensor, dtype: torch.dtype) -> tuple[Tensor, ...]:
+    """:func:`point_eager` of rows, then the per-row terms of the backward."""
+    D = sums.shape[-1] - 1
+    Wc = _weight(W)
+    xbar = sums[..., :D] / Wc
+    n = torch.linalg.vector_norm(xbar, dim=-1, keepdim=True)
+    sw = c.sqrt().to(W.dtype)
+    Cp = L._cosh_r(n, sw)
+    A = sums[..., D:] / Wc
+    M_raw = 0.5 * Cp * (A - Cp)
+    M = M_raw.clamp_min(0.0)
+    q = 1.0 + 4.0 * M + 4.0 * (M / Cp) ** 2
+    rq = torch.sqrt(q)
+    mu_w = xbar / rq
+    mu = mu_w.to(dtype)
+    # _with_time: the spatial part clamped to the representable range, x0 = hypot(R, |mu|)
+    R = c.rsqrt()
+    nm = safe_norm(mu)
+    lim = L._limit(R, dtype)
+    f = lim / nm.clamp_min(lim)
+    x0 = torch.hypot(R.expand_as(nm), nm * f)
+    out = torch.cat([x0, mu * f], dim=-1)
+    return out, Wc, xbar, A, M_raw, q, rq, mu_w, mu, nm, f, x0
+
+
+def _point_backward_rows(
+    g: Tensor,
+    W: Tensor,
+    Wc: Tensor,
+    xbar: Tensor,
+    A: Tensor,
+    M_raw: Tensor,
+    q: Tensor,
+    rq: Tensor,
+    mu_w: Tensor,
+    mu: Tensor,
+    nm: Tensor,
+    f: Tensor,
+    x0: Tensor,
+    c: Tensor,
+    need_sums: bool,
+    need_W: bool,
+) -> tuple[Tensor, Tensor]:
+    """The gradients of rows' sums and weights (empty row blocks where not needed)."""
+    sw = c.sqrt().to(W.dtype)
+    lim = L._limit(c.rsqrt(), mu.dtype)
+    # the output dtype's step: x0 = hypot(R, |mu| f), spatial mu f; where the clamp acts
+    # (|mu| > lim) the radial part is constant: grad mu = f g_s - f <g_s, mu> mu / |mu|^2
+    g0, gs = g[..., :1], g[..., 1:]
+    clamped = nm > lim
+    beta = torch.where(clamped, dot(gs, mu) * (-f / (nm * nm)), g0 / x0)
+    gmu = torch.addcmul(f * gs, beta, mu).to(xbar.dtype)
+    # the work dtype's: mu_w = xbar / sqrt(q), q = A^2 - c |xbar|^2 where M is not clamped
+    # (else q = 1): t = <g_mu, mu_w>, g_q = -t / (2 q), tq = -2 g_q
+    t = dot(gmu, mu_w)
+    free = M_raw >= 0.0
+    tq = torch.where(free, t / q, 0.0)
+    iW = Wc.reciprocal()
+    grad_sums, grad_W = W[..., :0], W[..., :0]
+    if need_sums:  # grad xbar = g_mu / sqrt(q) + c tq xbar, grad A = -tq A
+        g_x = torch.addcmul(gmu * (iW / rq), tq * ((sw * sw) * iW), xbar)
+        grad_sums = torch.cat([g_x, tq * (A * -iW)], dim=-1)
+    if need_W:  # -(<grad xbar, xbar> + grad A A) / W: 0 where not clamped (degree 0)
+        kept = free | (W.abs() < torch.finfo(W.dtype).tiny)
+        grad_W = torch.where(kept, 0.0, -t * iW)
+    return grad_sums, grad_W

@@ -27,7 +27,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from ..fusion import Radial, RadialForm, eager_vjp, fusable
+from ..fusion import Radial, RadialForm, by_rows, eager_vjp, fusable
 from ..fusion import dot as _dot
 from ..numerics import norm as _norm
 from ..numerics import safe_norm as _safe_norm
@@ -70,7 +70,7 @@ class _Exp0Features(torch.autograd.Function):
     @staticmethod
     def forward(ctx: Any, v: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
         # one output: the backward's per-row scalars are saved, not returned
-        output = _Exp0Features._compute(v, c)
+        output = by_rows(_Exp0Features._compute, (v,), c)
         ctx.save_for_backward(v, *output[1:])
         ctx.c = c
         return output[0]
@@ -82,8 +82,15 @@ class _Exp0Features(torch.autograd.Function):
             return None, None
         if torch.is_grad_enabled():  # a differentiable backward: through the eager kernel
             return eager_vjp(_exp0_features_eager, (v, ctx.c), ctx.needs_input_grad, g)
-        g0, gs = g[..., :1], g[..., 1:]
-        return torch.addcmul(phi * gs, slope * (_dot(gs, v) / n) + tslope * g0, v), None
+        (gv,) = by_rows(_exp0_features_backward_rows, (g, v, phi, slope, tslope, n))
+        return gv, None
+
+
+def _exp0_features_backward_rows(
+    g: Tensor, v: Tensor, phi: Tensor, slope: Tensor, tslope: Tensor, n: Tensor
+) -> tuple[Tensor]:
+    g0, gs = g[..., :1], g[..., 1:]
+    return (torch.addcmul(phi * gs, slope * (_dot(gs, v) / n) + tslope * g0, v),)
 
 
 def _clamp_factor(xs: Tensor, lim: Tensor) -> tuple[Tensor, Tensor]:
@@ -102,83 +109,114 @@ class _Transport(torch.autograd.Function):
     (D+1,)`` (its time coordinate is not read) ``-> (R, D+1)``."""
 
     @staticmethod
-    def _compute(u: Tensor, bias: Tensor, c: Tensor) -> tuple[Tensor, ...]:  # type: ignore[override]
-        dtype = u.dtype
-        R = c.rsqrt()
-        lim = L._limit(R, dtype)
-        bs_raw = bias[1:]
-        nb, fb = _clamp_factor(bs_raw, lim)
-        bs = bs_raw * fb
-        wide = dtype if u.device.type == "mps" else torch.float64
-        cw = c.to(wide)
-        s = cw.sqrt()
-        bw = bs.to(wide)
-        b2 = (bw * bw).sum()
-        Cb = torch.sqrt(1.0 + cw * b2)
-        un = torch.linalg.vector_norm(u, dim=-1, keepdim=True, dtype=wide).clamp_min(
-            math.sqrt(torch.finfo(dtype).tiny)
-        )
-        rho = s * un
-        top = L._max_rho(s, dtype)
-        rc = torch.minimum(rho, top)
-        shc = torch.sinh(rc) / rho
-        half = torch.sinh(0.5 * rc)
-        chc = 2.0 * half * half / (rho * rho)
-        ub = (u @ bs).unsqueeze(-1).to(wide)
-        alpha = Cb * shc + chc * (cw * ub)
-        big = (2.0**8 if wide == dtype else 2.0**20) * L._limit(cw.rsqrt(), dtype)
-        inside = alpha.abs() <= big / un
-        alpha = alpha.clamp(-big / un, big / un)
-        # d alpha / d|u| over |u|, d alpha / d<u, b_s>, d alpha / d|b_s|^2 (0 where clamped)
-        free = rho < top
-        alpha_n = (
-            Cb * (torch.where(free, torch.cosh(rc), 0.0) - shc)
-            + cw * ub * (torch.where(free, shc, 0.0) - 2.0 * chc)
-        ) / un
-        alpha_n = torch.where(inside, alpha_n, 0.0).to(dtype)
-        alpha_q = torch.where(inside, cw * chc, 0.0).to(dtype)
-        alpha_b2 = torch.where(inside, cw * shc / (2.0 * Cb), 0.0).to(dtype)
-        alpha = alpha.to(dtype)
-        ys = torch.addcmul(bs, alpha, u)
-        ny, fy = _clamp_factor(ys, lim)
-        x0 = torch.hypot(R.expand_as(ny), ny * fy)
-        out = torch.cat([x0, ys * fy], dim=-1)
-        return out, alpha, alpha_n, alpha_q, alpha_b2, un.to(dtype), ys, ny, fy, x0, nb, fb, lim
-
-    @staticmethod
     def forward(ctx: Any, u: Tensor, bias: Tensor, c: Tensor) -> Tensor:  # type: ignore[override]
         # one output: the backward's per-row scalars are saved, not returned
-        output = _Transport._compute(u, bias, c)
-        ctx.save_for_backward(u, bias, *output[1:])
+        terms = _transport_bias(u, bias, c)
+        rows = by_rows(_transport_rows, (u,), *terms[:2], c)
+        ctx.save_for_backward(u, bias, *terms, *rows[1:])
         ctx.c = c
-        return output[0]
+        return rows[0]
 
     @staticmethod
     def backward(  # type: ignore[override]
         ctx: Any, g: Tensor | None, *_: Tensor
     ) -> tuple[Tensor | None, Tensor | None, None]:
-        u, bias, alpha, alpha_n, alpha_q, alpha_b2, un, ys, ny, fy, x0, nb, fb, lim = (
-            ctx.saved_tensors
-        )
+        u, bias, bs, lim, nb, fb, *rows = ctx.saved_tensors
         if g is None:
             return None, None, None
         if torch.is_grad_enabled():  # a differentiable backward: through the eager kernels
             return eager_vjp(_transport_eager, (u, bias, ctx.c), ctx.needs_input_grad, g)
-        # the output: x0 = hypot(R, |y_s| f) (constant where clamped), spatial y_s f
-        g0, gs = g[..., :1], g[..., 1:]
-        gy = L._clamp_backward(gs, ys, ny, fy, lim)
-        gy = torch.addcmul(gy, torch.where(ny > lim, 0.0, g0 / x0), ys)
-        bs = bias[1:] * fb
-        gu = _dot(gy, u)
-        Rq = alpha_q * gu
-        grad_u = grad_b = None
-        if ctx.needs_input_grad[0]:
-            grad_u = torch.addcmul(torch.addcmul(alpha * gy, alpha_n * (gu / un), u), Rq, bs)
-        if ctx.needs_input_grad[1]:
-            gbs = gy.sum(0) + Rq.squeeze(-1) @ u + bs * (2.0 * (alpha_b2 * gu).sum())
+        need_u, need_b = ctx.needs_input_grad[:2]
+        grad_u, gy_sum, Rq_u, b2_sum = by_rows(
+            _transport_backward_rows, (g, u, *rows), bs, lim, need_u, reduced=3
+        )
+        grad_b = None
+        if need_b:
+            gbs = gy_sum + Rq_u + bs * (2.0 * b2_sum)
             gbs = L._clamp_backward(gbs, bias[1:], nb, fb, lim)
             grad_b = torch.cat([torch.zeros_like(gbs[:1]), gbs])
-        return grad_u, grad_b, None
+        return (grad_u if need_u else None), grad_b, None
+
+
+def _transport_bias(u: Tensor, bias: Tensor, c: Tensor) -> tuple[Tensor, ...]:
+    """The bias's terms of :func:`_transport_rows`: ``(b_s, lim, |b_s raw|, fb)``, ``b_s``
+    clamped to the representable range ``lim`` by ``fb``."""
+    lim = L._limit(c.rsqrt(), u.dtype)
+    bs_raw = bias[1:]
+    nb, fb = _clamp_factor(bs_raw, lim)
+    return bs_raw * fb, lim, nb, fb
+
+
+def _transport_rows(u: Tensor, bs: Tensor, lim: Tensor, c: Tensor) -> tuple[Tensor, ...]:
+    """The output rows ``(R, D + 1)`` of :class:`_Transport` for rows ``u: (R, D)`` and the
+    clamped bias ``b_s``, then the per-row terms of the backward."""
+    dtype = u.dtype
+    R = c.rsqrt()
+    wide = dtype if u.device.type == "mps" else torch.float64
+    cw = c.to(wide)
+    s = cw.sqrt()
+    bw = bs.to(wide)
+    b2 = (bw * bw).sum()
+    Cb = torch.sqrt(1.0 + cw * b2)
+    un = torch.linalg.vector_norm(u, dim=-1, keepdim=True, dtype=wide).clamp_min(
+        math.sqrt(torch.finfo(dtype).tiny)
+    )
+    rho = s * un
+    top = L._max_rho(s, dtype)
+    rc = torch.minimum(rho, top)
+    shc = torch.sinh(rc) / rho
+    half = torch.sinh(0.5 * rc)
+    chc = 2.0 * half * half / (rho * rho)
+    ub = (u @ bs).unsqueeze(-1).to(wide)
+    alpha = Cb * shc + chc * (cw * ub)
+    big = (2.0**8 if wide == dtype else 2.0**20) * L._limit(cw.rsqrt(), dtype)
+    inside = alpha.abs() <= big / un
+    alpha = alpha.clamp(-big / un, big / un)
+    # d alpha / d|u| over |u|, d alpha / d<u, b_s>, d alpha / d|b_s|^2 (0 where clamped)
+    free = rho < top
+    alpha_n = (
+        Cb * (torch.where(free, torch.cosh(rc), 0.0) - shc)
+        + cw * ub * (torch.where(free, shc, 0.0) - 2.0 * chc)
+    ) / un
+    alpha_n = torch.where(inside, alpha_n, 0.0).to(dtype)
+    alpha_q = torch.where(inside, cw * chc, 0.0).to(dtype)
+    alpha_b2 = torch.where(inside, cw * shc / (2.0 * Cb), 0.0).to(dtype)
+    alpha = alpha.to(dtype)
+    ys = torch.addcmul(bs, alpha, u)
+    ny, fy = _clamp_factor(ys, lim)
+    x0 = torch.hypot(R.expand_as(ny), ny * fy)
+    out = torch.cat([x0, ys * fy], dim=-1)
+    return out, alpha, alpha_n, alpha_q, alpha_b2, un.to(dtype), ys, ny, fy, x0
+
+
+def _transport_backward_rows(
+    g: Tensor,
+    u: Tensor,
+    alpha: Tensor,
+    alpha_n: Tensor,
+    alpha_q: Tensor,
+    alpha_b2: Tensor,
+    un: Tensor,
+    ys: Tensor,
+    ny: Tensor,
+    fy: Tensor,
+    x0: Tensor,
+    bs: Tensor,
+    lim: Tensor,
+    need_u: bool,
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """The reverse pass of :func:`_transport_rows` on rows: ``grad_u`` (an empty row block
+    when not needed) and the rows' sums that make the bias's gradient."""
+    # the output: x0 = hypot(R, |y_s| f) (constant where clamped), spatial y_s f
+    g0, gs = g[..., :1], g[..., 1:]
+    gy = L._clamp_backward(gs, ys, ny, fy, lim)
+    gy = torch.addcmul(gy, torch.where(ny > lim, 0.0, g0 / x0), ys)
+    gu = _dot(gy, u)
+    Rq = alpha_q * gu
+    grad_u = u[:, :0]
+    if need_u:
+        grad_u = torch.addcmul(torch.addcmul(alpha * gy, alpha_n * (gu / un), u), Rq, bs)
+    return grad_u, gy.sum(0), Rq.squeeze(-1) @ u, (alpha_b2 * gu).sum()
 
 
 def _log0_features_eager(xs: Tensor, c: Tensor) -> Tensor:
