@@ -18,13 +18,15 @@ from torch import Tensor
 
 __all__ = ["ROW_BLOCK_ELEMS", "Radial", "RadialForm", "by_rows", "dot", "eager_vjp", "fusable"]
 
-#: Elements of the widest row-shaped tensor per block of :func:`by_rows` (1 MiB of float32).
+#: Elements of the widest row-shaped tensor per block of :func:`by_rows` (4 MiB of float32).
 #: A chain over a large input allocates each temporary at full size, and on Linux / glibc a
 #: buffer above 32 MiB is a fresh ``mmap`` whose pages fault in at first touch: measured on
 #: the CPU box, ``a * b`` for ``(1e6, 16)`` float32 took 48 ms into a new tensor against 5.5
-#: ms into an existing one. In blocks, the temporaries are small, reused from the heap and
-#: stay in cache; only the outputs are allocated at full size, once.
-ROW_BLOCK_ELEMS = 2**18
+#: ms into an existing one. In blocks, the temporaries are small and reused from the heap;
+#: only the outputs are allocated at full size, once. Inputs up to this size (every DHANet
+#: layer, HGCN's graphs) run in one call. 2^18 and 2^20 measured alike on 1e6 x 16 points;
+#: 2^16 and 2^22 slower.
+ROW_BLOCK_ELEMS = 2**20
 
 
 def fusable(c: Tensor, *tensors: Tensor) -> bool:
