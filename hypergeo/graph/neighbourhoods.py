@@ -148,6 +148,7 @@ class EdgeList:
     def __init__(self, src: Tensor, dst: Tensor, num_targets: int, weights: Tensor | None) -> None:
         self.src, self.dst, self.n, self.w = src, dst, num_targets, weights
         self._csr: tuple[Tensor, Tensor, Tensor] | None = None
+        self._grouped = False  # set with _csr: the edges already sorted by target
         self._ops: dict[int, CSRSum] = {}
 
     def csr(self) -> tuple[Tensor, Tensor, Tensor]:
@@ -155,7 +156,8 @@ class EdgeList:
         the CSR row pointers; computed once per edge list."""
         if self._csr is None:
             d = self.dst
-            if d.numel() < 2 or bool((d[1:] >= d[:-1]).all()):  # grouped already (knn_graph)
+            self._grouped = d.numel() < 2 or bool((d[1:] >= d[:-1]).all())
+            if self._grouped:  # grouped already (knn_graph)
                 order = torch.arange(d.numel(), device=d.device)
             else:
                 order = group_order(d, self.n)
@@ -191,7 +193,11 @@ class EdgeList:
         op = self._ops.get(M)
         if op is None:
             order, _, crow = self.csr()
-            op = CSRSum(self.dst, self.src, (self.n, M), csr=(order, crow, self.src[order]))
+            if self._grouped:  # the entries in row order already: no permutation
+                op = CSRSum(self.dst, self.src, (self.n, M), csr=(None, crow, self.src))
+            else:
+                col = self.src.index_select(0, order)
+                op = CSRSum(self.dst, self.src, (self.n, M), csr=(order, crow, col))
             self._ops[M] = op
         return op
 
@@ -239,7 +245,7 @@ class EdgeList:
         """The same edges with the weights ``w`` (``(..., E)`` or ``None``); the CSR order
         and the sparse matrices are shared."""
         out = EdgeList(self.src, self.dst, self.n, w)
-        out._csr, out._ops = self._csr, self._ops
+        out._csr, out._ops, out._grouped = self._csr, self._ops, self._grouped
         return out
 
     def padded(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
@@ -250,7 +256,7 @@ class EdgeList:
         w = mask.to(x.dtype)
         if self.w is not None:
             order = torch.argsort(self.dst, stable=True)
-            w = w.masked_scatter(mask, self.w.to(x.dtype)[order])
+            w = w.masked_scatter(mask, self.w.to(x.dtype).index_select(0, order))
         # idx (N, K) is shared by x's leading axes (not knn_gather: a (2, K) list of two
         # targets would read as an edge_index there)
         N, K = idx.shape

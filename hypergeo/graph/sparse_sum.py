@@ -58,7 +58,7 @@ def _pattern(keys: Tensor, other: Tensor, n: int) -> Pattern:
     perm = None if _sorted(keys) else group_order(keys, n)
     counts = torch.bincount(keys, minlength=n)
     crow = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
-    return perm, crow, other if perm is None else other[perm]
+    return perm, crow, other if perm is None else other.index_select(0, perm)
 
 
 class CSRSum:
@@ -128,7 +128,7 @@ def _product(op: CSRSum, transposed: bool, dense: Tensor, vals: Tensor | None) -
     if vals is None:
         v = torch.ones(col.numel(), dtype=dense.dtype, device=dense.device)
     else:
-        v = vals if perm is None else vals[perm]
+        v = vals if perm is None else vals.index_select(0, perm)  # 2.5-3x `vals[perm]`
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*[Ss]parse CSR.*", category=UserWarning)
         A = torch.sparse_csr_tensor(crow, col, v, (R, C), check_invariants=False)
