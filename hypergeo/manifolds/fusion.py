@@ -71,14 +71,15 @@ def by_rows(
     w_o)`` of that leading shape, then ``reduced`` sums over its rows (any shape). With more
     than :data:`ROW_BLOCK_ELEMS` elements in the widest row-shaped tensor, ``fn`` runs on
     row blocks of the flattened ``(R, w)`` inputs, its row outputs are written into tensors
-    allocated once and its sums added up; otherwise (and when the leading shapes differ: a
-    broadcast) it is one call. The same operations on the same rows either way: the values
-    are one call's, except the sums' order of addition."""
+    allocated once and its sums added up; otherwise (when the leading shapes differ, a
+    broadcast, and off the CPU, where the caching allocator reuses its buffers) it is one
+    call. The same operations on the same rows either way: the values are one call's,
+    except the sums' order of addition."""
     lead = rowed[0].shape[:-1]
     width = max(t.shape[-1] for t in rowed)
     n = rowed[0].numel() // max(1, rowed[0].shape[-1])
     step = max(1, ROW_BLOCK_ELEMS // max(1, width))
-    if n <= step or any(t.shape[:-1] != lead for t in rowed):
+    if n <= step or rowed[0].device.type != "cpu" or any(t.shape[:-1] != lead for t in rowed):
         return fn(*rowed, *shared)
     flat = [t.reshape(n, t.shape[-1]) for t in rowed]
     outs: list[Tensor] = []

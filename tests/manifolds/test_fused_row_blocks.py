@@ -116,6 +116,9 @@ def test_by_rows_blocks_sums_and_broadcast(monkeypatch) -> None:
     calls.clear()  # a broadcast operand: one call
     fusion.by_rows(fn, (a, b[:1]), 2.0, reduced=1)
     assert calls == [2]
+    calls.clear()  # off the CPU (here the meta device): one call
+    fusion.by_rows(fn, (a.to("meta"), b.to("meta")), 2.0, reduced=1)
+    assert calls == [2]
 
 
 @pytest.mark.parametrize("scale", [1e-3, 0.5, 3.0])
