@@ -35,6 +35,7 @@ MACHINE_SENSITIVE = (
     "manifolds/test_fused_centroid.py",
     "manifolds/test_fused_chains.py",
     "manifolds/test_fused_midpoint.py",
+    "manifolds/test_fused_row_blocks.py",
     "manifolds/test_lorentz_edge.py",
     "manifolds/test_lorentz_far.py",
     "manifolds/test_lorentz_float32.py",

@@ -25,8 +25,9 @@ def _run(f, inputs, seed=1):
 
 
 def _blocked_equals_one_call(monkeypatch, f, inputs, rel=1e-14):
-    """``f``'s value and gradients with 5-row blocks equal those of one call: row outputs to
-    the last bit, the bias's gradient (a sum over blocks, reordered) to ``rel``."""
+    """``f``'s value and gradients with 5-row blocks equal those of one call to ``rel`` of
+    their scale: the same operations on the same rows (a kernel's vector tail may fall
+    elsewhere in a block: rounding), the bias's gradient a sum over blocks, reordered."""
     one = _run(f, inputs)
     width = max(t.shape[-1] for t in inputs if t.dim())
     monkeypatch.setattr(fusion, "ROW_BLOCK_ELEMS", 5 * (width + 2))
@@ -34,7 +35,7 @@ def _blocked_equals_one_call(monkeypatch, f, inputs, rel=1e-14):
     monkeypatch.undo()
     for a, b in zip(blocked, one, strict=True):
         assert torch.isfinite(a).all()
-        tol = rel * max(float(b.abs().max()), 1e-300)
+        tol = max(rel, 4 * torch.finfo(b.dtype).eps) * max(float(b.abs().max()), 1e-300)
         torch.testing.assert_close(a, b, rtol=0, atol=tol)
 
 
