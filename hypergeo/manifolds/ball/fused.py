@@ -19,6 +19,8 @@ float64 to 1e-12 of the gradient's scale, ``gradcheck``). They are used where th
 does not require grad (fixed curvature, or a learnable one under ``torch.no_grad``); a
 learnable curvature in training takes the eager kernels, whose autograd reaches ``c``.
 Device-agnostic torch only (no compiled extension); ``c`` is a tensor of the inputs' dtype.
+On a CPU, inputs above :data:`~hypergeo.manifolds.fusion.ROW_BLOCK_ELEMS` elements run in
+row blocks (:func:`~hypergeo.manifolds.fusion.by_rows`): the same values.
 """
 
 from __future__ import annotations

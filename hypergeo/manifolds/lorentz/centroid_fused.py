@@ -26,6 +26,8 @@ dtype the eager graph uses (float64 sums keep float64 gradients). They run where
 :func:`~hypergeo.manifolds.fusion.fusable` (the curvature needs no gradient); a backward
 run with grad mode on goes through the eager forms (:func:`values_eager`,
 :func:`point_eager`), so double backward stays right.
+On a CPU, inputs above :data:`~hypergeo.manifolds.fusion.ROW_BLOCK_ELEMS` elements run in
+row blocks (:func:`~hypergeo.manifolds.fusion.by_rows`): the same values.
 """
 
 from __future__ import annotations

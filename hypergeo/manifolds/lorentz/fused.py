@@ -17,6 +17,8 @@ kernels' arithmetic (the same values); the backwards equal autograd through them
 They run where the curvature needs no gradient (:func:`~hypergeo.manifolds.fusion.
 fusable`); elsewhere the eager kernels run. The centroid's per-point and per-target steps
 are in :mod:`~hypergeo.manifolds.lorentz.centroid_fused`.
+On a CPU, inputs above :data:`~hypergeo.manifolds.fusion.ROW_BLOCK_ELEMS` elements run in
+row blocks (:func:`~hypergeo.manifolds.fusion.by_rows`): the same values.
 """
 
 from __future__ import annotations
