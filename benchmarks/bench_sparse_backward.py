@@ -42,6 +42,8 @@ from hypergeo.graph.neighbourhoods import EdgeList
 def _autograd_sum(graph: EdgeList, x: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
     """The sum as before: CSR matrix per call, autograd's backward of the product."""
     order, _, crow = graph.csr()
+    if order is None:  # grouped by target already
+        order = torch.arange(graph.src.numel())
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*[Ss]parse CSR.*", category=UserWarning)
         A = torch.sparse_csr_tensor(

@@ -19,7 +19,7 @@ from ..manifolds import validation as V
 from ..manifolds.precision import float32_math
 from .batch import edge_index_to_neighbours
 from .gather import knn_gather
-from .sparse_sum import CSRSum, group_order
+from .sparse_sum import CSRSum, group_rows
 
 __all__ = ["DenseNeighbourhoods", "EdgeList", "neighbour_sum"]
 
@@ -147,23 +147,15 @@ class EdgeList:
 
     def __init__(self, src: Tensor, dst: Tensor, num_targets: int, weights: Tensor | None) -> None:
         self.src, self.dst, self.n, self.w = src, dst, num_targets, weights
-        self._csr: tuple[Tensor, Tensor, Tensor] | None = None
-        self._grouped = False  # set with _csr: the edges already sorted by target
+        self._csr: tuple[Tensor | None, Tensor, Tensor] | None = None
         self._ops: dict[int, CSRSum] = {}
 
-    def csr(self) -> tuple[Tensor, Tensor, Tensor]:
-        """``(order, counts, crow)``: the edges sorted by target (stable), the in-degrees and
-        the CSR row pointers; computed once per edge list."""
+    def csr(self) -> tuple[Tensor | None, Tensor, Tensor]:
+        """``(order, counts, crow)``: the stable order that sorts the edges by target
+        (``None`` where they are sorted already, as ``knn_graph``'s), the in-degrees and the
+        CSR row pointers (:func:`~.sparse_sum.group_rows`); computed once per edge list."""
         if self._csr is None:
-            d = self.dst
-            self._grouped = d.numel() < 2 or bool((d[1:] >= d[:-1]).all())
-            if self._grouped:  # grouped already (knn_graph)
-                order = torch.arange(d.numel(), device=d.device)
-            else:
-                order = group_order(d, self.n)
-            counts = torch.bincount(self.dst, minlength=self.n)
-            crow = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
-            self._csr = (order, counts, crow)
+            self._csr = group_rows(self.dst, self.n)
         return self._csr
 
     def _scatter(self, per_edge: Tensor) -> Tensor:
@@ -193,11 +185,8 @@ class EdgeList:
         op = self._ops.get(M)
         if op is None:
             order, _, crow = self.csr()
-            if self._grouped:  # the entries in row order already: no permutation
-                op = CSRSum(self.dst, self.src, (self.n, M), csr=(None, crow, self.src))
-            else:
-                col = self.src.index_select(0, order)
-                op = CSRSum(self.dst, self.src, (self.n, M), csr=(order, crow, col))
+            col = self.src if order is None else self.src.index_select(0, order)
+            op = CSRSum(self.dst, self.src, (self.n, M), csr=(order, crow, col))
             self._ops[M] = op
         return op
 
@@ -245,7 +234,7 @@ class EdgeList:
         """The same edges with the weights ``w`` (``(..., E)`` or ``None``); the CSR order
         and the sparse matrices are shared."""
         out = EdgeList(self.src, self.dst, self.n, w)
-        out._csr, out._ops, out._grouped = self._csr, self._ops, self._grouped
+        out._csr, out._ops = self._csr, self._ops
         return out
 
     def padded(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
@@ -255,8 +244,9 @@ class EdgeList:
         idx, mask = edge_index_to_neighbours(e, self.n)
         w = mask.to(x.dtype)
         if self.w is not None:
-            order = torch.argsort(self.dst, stable=True)
-            w = w.masked_scatter(mask, self.w.to(x.dtype).index_select(0, order))
+            order = self.csr()[0]  # the converter's order: stable by target
+            wv = self.w.to(x.dtype)
+            w = w.masked_scatter(mask, wv if order is None else wv.index_select(0, order))
         # idx (N, K) is shared by x's leading axes (not knn_gather: a (2, K) list of two
         # targets would read as an edge_index there)
         N, K = idx.shape

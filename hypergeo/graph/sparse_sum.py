@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-__all__ = ["CSRSum", "group_order"]
+__all__ = ["CSRSum", "group_order", "group_rows"]
 
 # (perm or None, crow (R + 1,), col (nnz,)): pattern entry i is entry perm[i] of the entry order
 Pattern = tuple[Tensor | None, Tensor, Tensor]
@@ -53,11 +53,19 @@ def group_order(keys: Tensor, n: int) -> Tensor:
     return torch.argsort(keys.to(torch.int32), stable=True)
 
 
-def _pattern(keys: Tensor, other: Tensor, n: int) -> Pattern:
-    """The CSR pattern of the entries grouped by ``keys`` (``n`` rows), stably."""
+def group_rows(keys: Tensor, n: int) -> tuple[Tensor | None, Tensor, Tensor]:
+    """``(perm, counts, crow)`` of int64 ``keys: (nnz,)`` in ``[0, n)``: the stable order that
+    groups them (``None`` where they are grouped already), each key's count ``(n,)`` and the
+    CSR row pointers ``(n + 1,)``."""
     perm = None if _sorted(keys) else group_order(keys, n)
     counts = torch.bincount(keys, minlength=n)
     crow = torch.cat([counts.new_zeros(1), torch.cumsum(counts, 0)])
+    return perm, counts, crow
+
+
+def _pattern(keys: Tensor, other: Tensor, n: int) -> Pattern:
+    """The CSR pattern of the entries grouped by ``keys`` (``n`` rows), stably."""
+    perm, _, crow = group_rows(keys, n)
     return perm, crow, other if perm is None else other.index_select(0, perm)
 
 
